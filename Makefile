@@ -1,0 +1,41 @@
+# eqtrack_ros developer entry points.  Everything runs from a local .venv
+# that is (re)built from setup.py / setup.cfg; no system ROS install needed.
+
+PYTHON ?= python3
+VENV   := .venv
+VPY    := $(VENV)/bin/python
+STAMP  := $(VENV)/.stamp
+
+.PHONY: venv test demo policies bench clean
+
+venv: $(STAMP)
+
+# Re-runs pip only when the packaging metadata changes (or .venv is missing).
+$(STAMP): setup.py setup.cfg package.xml
+	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
+	$(VPY) -m pip install --disable-pip-version-check -q --upgrade pip setuptools wheel
+	$(VPY) -m pip install --disable-pip-version-check -q -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(VPY) -m pytest -q test
+
+demo: $(STAMP)
+	$(VENV)/bin/eqtrack verify-symmetry
+	$(VENV)/bin/eqtrack rollout --system particle --steps 200
+
+# Placeholder: regenerates the shipped policies/ once scripts/make_policies.sh
+# exists (written by later work); until then it only says so.
+policies: $(STAMP)
+	@if [ -x scripts/make_policies.sh ] || [ -f scripts/make_policies.sh ]; then \
+		PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash scripts/make_policies.sh; \
+	else \
+		echo "scripts/make_policies.sh not present yet; nothing to do"; \
+	fi
+
+bench: $(STAMP)
+	$(VPY) bench/env_throughput.py
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,48 @@
+# Astrobee: NASA's free-flying ISS robot, modelled as a fully actuated rigid body in SE(3).
+name: astrobee
+description: Free-flying rigid body with a body-wrench input u = (mu, f).
+sources:
+  mass: "A Brief Guide to Astrobee (NASA, Smith et al. 2016): 9.58 kg"
+  inertia: "A Brief Guide to Astrobee: diag(0.153, 0.143, 0.162) kg m^2"
+  limits: "Envelope of Astrobee planning work: |a| <= 0.1 m/s^2 (1.0 N / 9.58 kg), |alpha| <= 50 deg/s^2 (~0.15 N m)"
+physical:
+  mass: 9.58                   # kg
+  inertia: [0.153, 0.143, 0.162]   # kg m^2
+limits:                        # (mu [N m] x3, f [N] x3)
+  lower: [-0.15, -0.15, -0.15, -1.0, -1.0, -1.0]
+  upper: [0.15, 0.15, 0.15, 1.0, 1.0, 1.0]
+action:
+  center: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+  scale: [0.15, 0.15, 0.15, 1.0, 1.0, 1.0]
+dt: 0.05                       # s
+substeps: 4
+costs:
+  c_r: 0.5
+  a_r: 5.0
+  c_R: 0.5                     # per rad
+  c_xi: 0.2
+  c_u: 0.05
+rho:
+  mean: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+  std: [0.03, 0.03, 0.03, 0.3, 0.3, 0.3]
+initial:
+  reference_position: [1.0, 1.0, 1.0]
+  full_rotation: true          # R_d uniform on SO(3): no preferred attitude in free fall
+  yaw_range: 3.14159265
+  tilt_std: 0.0
+  reference_angular_velocity: 0.1
+  reference_velocity: 0.1
+  position_offset_std: 0.2
+  attitude_offset_std: 0.2
+  angular_velocity_offset_std: 0.05
+  velocity_offset_std: 0.05
+termination:
+  max_position_error: 3.0
+  max_velocity_error: 2.0
+  max_angular_speed: 3.0
+  penalty: 50.0
+  episode_steps: 400           # 20 s
+reference:
+  position_amplitude: [1.0, 1.0, 1.0]
+  frequency: [0.01, 0.04]
+  angular_rate_amplitude: 0.2  # rad/s

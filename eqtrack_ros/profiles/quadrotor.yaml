@@ -1,0 +1,53 @@
+# Quadrotor: the AscTec Hummingbird of Mellinger & Kumar (2011), which the paper cites.
+name: quadrotor
+description: Quadrotor with four rotor-thrust inputs; gravity leaves an SE(2) x R symmetry.
+sources:
+  mass: "Mellinger & Kumar 2011 (AscTec Hummingbird): 0.5 kg"
+  inertia: "Mellinger & Kumar 2011: diag(3.65e-3, 3.68e-3, 7.03e-3) kg m^2"
+  arm_length: "Mellinger & Kumar 2011: 0.17 m"
+  yaw_moment_coefficient: "k_m / k_f = 1.36e-7 / 5.57e-6 = 0.0244 m (Mellinger & Kumar 2011)"
+  limits: "0 <= u_i <= 3.0 N per rotor"
+physical:
+  mass: 0.5
+  inertia: [0.00365, 0.00368, 0.00703]
+  arm_length: 0.17
+  yaw_moment_coefficient: 0.0244
+  gravity: 9.81
+limits:                        # rotor thrusts, N
+  lower: [0.0, 0.0, 0.0, 0.0]
+  upper: [3.0, 3.0, 3.0, 3.0]
+action:                        # a = 0 is hover (m g / 4 = 1.22625 N); a = 1 is full thrust
+  center: [1.22625, 1.22625, 1.22625, 1.22625]
+  scale: [1.77375, 1.77375, 1.77375, 1.77375]
+dt: 0.02                       # s
+substeps: 4
+costs:
+  c_r: 0.5
+  a_r: 5.0
+  c_R: 0.3
+  c_xi: 0.1
+  c_u: 0.05
+rho:                           # centred on hover thrust
+  mean: [1.22625, 1.22625, 1.22625, 1.22625]
+  std: [0.01, 0.01, 0.01, 0.01]
+initial:
+  reference_position: [2.0, 2.0, 1.0]
+  full_rotation: false
+  yaw_range: 3.14159265        # any heading
+  tilt_std: 0.1                # rad
+  reference_angular_velocity: 0.2
+  reference_velocity: 1.0
+  position_offset_std: 0.3
+  attitude_offset_std: 0.1
+  angular_velocity_offset_std: 0.1
+  velocity_offset_std: 0.2
+termination:
+  max_position_error: 4.0
+  max_velocity_error: 10.0
+  max_angular_speed: 15.0
+  penalty: 50.0
+  episode_steps: 500           # 10 s
+reference:
+  position_amplitude: [2.0, 2.0, 1.0]
+  frequency: [0.02, 0.1]
+  yaw_amplitude: 0.785         # rad

@@ -1,0 +1,335 @@
+"""The eight observation variants: quotient map p(s), action map h(s, u), lift, and their symmetry group.
+
+Each variant is a named entry in a registry keyed by (system, variant). A variant carries the group
+G it claims to reduce by (a sampler for g and its actions Φ_g on states and Ψ_g on actions), so
+`verify.py` can check numerically that (p, h) is an MDP homomorphism (paper, Thms. 1-3):
+  p(Φ_g s) = p(s),  R(Φ_g s, Ψ_g u) = R(s, u),  p(τ(Φ_g s, Ψ_g u)) = p(τ(s, u)),  h(s, lift(s, a)) = a.
+
+Actions: the policy outputs a normalised a; `lift` maps it to actuator units (before clipping) and
+`h` maps actuator units back. For h = id (paper) that is just the system's affine action map; for
+the particle's TR^3 x R^3 variant the lift adds the reference force, u = scale * a + u_d.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+from . import lie
+from .config import ConfigError
+
+Array = jax.Array
+
+
+@dataclass(frozen=True)
+class Group:
+    """A Lie group acting on tracking states (Φ) and actions (Ψ); `sample` draws a random element."""
+
+    name: str
+    sample: Callable[[Any, Array], Any]  # (system, key) -> g
+    act_state: Callable[[Any, Any, Any], Any]  # (system, g, s) -> Φ_g(s)
+    act_action: Callable[[Any, Any, Array], Array]  # (system, g, u) -> Ψ_g(u)
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One observation variant of a system's tracking MDP."""
+
+    system: str
+    name: str
+    group: Group
+    layout: tuple[tuple[str, int], ...]  # (field name, size) in observation order
+    observe: Callable[[Any, Any], Array]  # p(s)
+    lift: Callable[[Any, Any, Array], Array]  # (system, s, a) -> u (actuator units, unclipped)
+    action_map: Callable[[Any, Any, Array], Array]  # h(s, u) -> a
+    description: str = ""
+
+    @property
+    def key(self) -> str:
+        return f"{self.system}/{self.name}"
+
+    @property
+    def obs_size(self) -> int:
+        return sum(n for _, n in self.layout)
+
+
+# --- groups ---------------------------------------------------------------------------------
+
+TRIVIAL = Group(
+    name="{1}",
+    sample=lambda system, key: None,
+    act_state=lambda system, g, s: s,
+    act_action=lambda system, g, u: u,
+)
+
+
+def _translate_point_mass(x, k_r, k_v):
+    return dataclasses.replace(x, r=x.r + k_r, v=x.v + k_v)
+
+
+def _r3_sample(system, key):
+    return {"k_r": jax.random.uniform(key, (3,), minval=-10.0, maxval=10.0)}
+
+
+def _tr3_sample(system, key):
+    k1, k2 = jax.random.split(key)
+    return {
+        "k_r": jax.random.uniform(k1, (3,), minval=-10.0, maxval=10.0),
+        "k_v": jax.random.uniform(k2, (3,), minval=-2.0, maxval=2.0),
+    }
+
+
+def _tr3xr3_sample(system, key):
+    k1, k2 = jax.random.split(key)
+    g = _tr3_sample(system, k1)
+    g["h"] = 0.3 * jax.random.uniform(k2, (3,), minval=-1.0, maxval=1.0) * system.action_scale
+    return g
+
+
+def _act_point_masses(system, g, s):
+    k_v = g.get("k_v", jnp.zeros(3))
+    return dataclasses.replace(
+        s,
+        x=_translate_point_mass(s.x, g["k_r"], k_v),
+        x_d=_translate_point_mass(s.x_d, g["k_r"], k_v),
+        u_d=s.u_d + g.get("h", 0.0),
+    )
+
+
+R3 = Group("R^3", _r3_sample, _act_point_masses, lambda system, g, u: u)
+TR3 = Group("TR^3", _tr3_sample, _act_point_masses, lambda system, g, u: u)
+TR3xR3 = Group(
+    "TR^3 x R^3",
+    _tr3xr3_sample,
+    _act_point_masses,
+    lambda system, g, u: u + g["h"],
+)
+
+
+def _left_act_pose(x, R_g, t_g):
+    return dataclasses.replace(x, R=R_g @ x.R, r=R_g @ x.r + t_g)
+
+
+def _act_poses(system, g, s):
+    return dataclasses.replace(s, x=_left_act_pose(s.x, g["R"], g["t"]), x_d=_left_act_pose(s.x_d, g["R"], g["t"]))
+
+
+def _se3_sample(system, key):
+    from .systems.rigid_body import random_rotation
+
+    k1, k2 = jax.random.split(key)
+    return {"R": random_rotation(k1), "t": jax.random.uniform(k2, (3,), minval=-10.0, maxval=10.0)}
+
+
+def _se2xr_sample(system, key):
+    k1, k2 = jax.random.split(key)
+    theta = jax.random.uniform(k1, (), minval=-jnp.pi, maxval=jnp.pi)
+    return {"R": lie.rotz(theta), "t": jax.random.uniform(k2, (3,), minval=-10.0, maxval=10.0)}
+
+
+SE3 = Group("SE(3)", _se3_sample, _act_poses, lambda system, g, u: u)
+SE2xR = Group("SE(2) x R", _se2xr_sample, _act_poses, lambda system, g, u: u)
+
+
+# --- lifts ----------------------------------------------------------------------------------
+
+
+def lift_identity(system, s, a):
+    """h = id: the policy commands the actuators directly (through the normalised action box)."""
+    return system.to_actuator(a)
+
+
+def action_map_identity(system, s, u):
+    return system.to_normalised(u)
+
+
+def lift_add_reference(system, s, a):
+    """Lift for TR^3 x R^3: u = π̃(p(s)) + u_d (paper, eq. particle_lifted_policy)."""
+    return s.u_d + system.action_scale * a
+
+
+def action_map_subtract_reference(system, s, u):
+    """h(s, u) = u - u_d (in normalised units)."""
+    return (u - s.u_d) / system.action_scale
+
+
+# --- observations ---------------------------------------------------------------------------
+
+
+def _particle_baseline(system, s):
+    return jnp.concatenate([s.x.r, s.x.v, s.x_d.r, s.x_d.v, s.u_d])
+
+
+def _particle_r3(system, s):
+    return jnp.concatenate([s.x.r - s.x_d.r, s.x.v, s.x_d.v, s.u_d])
+
+
+def _particle_tr3(system, s):
+    return jnp.concatenate([s.x.r - s.x_d.r, s.x.v - s.x_d.v, s.u_d])
+
+
+def _particle_tr3xr3(system, s):
+    return jnp.concatenate([s.x.r - s.x_d.r, s.x.v - s.x_d.v])
+
+
+def _rigid_baseline(system, s):
+    return jnp.concatenate([system.flatten(s.x), system.flatten(s.x_d), s.u_d])
+
+
+def _pose_error(s):
+    """q^{-1} q_d = (R^T R_d, R^T (r_d - r)): the reference pose seen from the body."""
+    R_e, r_e = lie.pose_between(s.x.R, s.x.r, s.x_d.R, s.x_d.r)
+    return [R_e.reshape(-1), r_e]
+
+
+def _astrobee_se3(system, s):
+    return jnp.concatenate(_pose_error(s) + [s.x.xi, s.x_d.xi, s.u_d])
+
+
+def _quadrotor_se2xr(system, s):
+    gravity_dir = s.x.R.T @ jnp.array([0.0, 0.0, 1.0])  # R^T e3, body frame
+    return jnp.concatenate(_pose_error(s) + [gravity_dir, s.x.xi, s.x_d.xi, s.u_d])
+
+
+_RIGID_X = (("r", 3), ("R", 9), ("omega", 3), ("v", 3))
+
+
+def _prefixed(prefix, fields):
+    return tuple((f"{prefix}{n}", k) for n, k in fields)
+
+
+VARIANTS: dict[tuple[str, str], Variant] = {}
+
+
+def register(variant: Variant) -> Variant:
+    """Add a variant to the registry (a user adding a robot registers theirs the same way)."""
+    VARIANTS[(variant.system, variant.name)] = variant
+    return variant
+
+
+register(
+    Variant(
+        "particle",
+        "baseline",
+        TRIVIAL,
+        (("r", 3), ("v", 3), ("r_d", 3), ("v_d", 3), ("u_d", 3)),
+        _particle_baseline,
+        lift_identity,
+        action_map_identity,
+        "p(s) = s: full state (15-D)",
+    )
+)
+register(
+    Variant(
+        "particle",
+        "r3",
+        R3,
+        (("r - r_d", 3), ("v", 3), ("v_d", 3), ("u_d", 3)),
+        _particle_r3,
+        lift_identity,
+        action_map_identity,
+        "translations reduced: (r - r_d, v, v_d, u_d)",
+    )
+)
+register(
+    Variant(
+        "particle",
+        "tr3",
+        TR3,
+        (("r - r_d", 3), ("v - v_d", 3), ("u_d", 3)),
+        _particle_tr3,
+        lift_identity,
+        action_map_identity,
+        "translations and velocities reduced: (r - r_d, v - v_d, u_d)",
+    )
+)
+register(
+    Variant(
+        "particle",
+        "tr3xr3",
+        TR3xR3,
+        (("r - r_d", 3), ("v - v_d", 3)),
+        _particle_tr3xr3,
+        lift_add_reference,
+        action_map_subtract_reference,
+        "full reduction: (r - r_d, v - v_d), lift u = π̃ + u_d",
+    )
+)
+register(
+    Variant(
+        "astrobee",
+        "baseline",
+        TRIVIAL,
+        _prefixed("", _RIGID_X) + _prefixed("d.", _RIGID_X) + (("u_d", 6),),
+        _rigid_baseline,
+        lift_identity,
+        action_map_identity,
+        "p(s) = (x, x_d, u_d), rotations as flattened matrices (42-D)",
+    )
+)
+register(
+    Variant(
+        "astrobee",
+        "se3",
+        SE3,
+        (("R^T R_d", 9), ("R^T (r_d - r)", 3), ("xi", 6), ("xi_d", 6), ("u_d", 6)),
+        _astrobee_se3,
+        lift_identity,
+        action_map_identity,
+        "SE(3) reduction: (q^-1 q_d, xi, xi_d, u_d), h = id",
+    )
+)
+register(
+    Variant(
+        "quadrotor",
+        "baseline",
+        TRIVIAL,
+        _prefixed("", _RIGID_X) + _prefixed("d.", _RIGID_X) + (("u_d", 4),),
+        _rigid_baseline,
+        lift_identity,
+        action_map_identity,
+        "p(s) = (x, x_d, u_d) (40-D)",
+    )
+)
+register(
+    Variant(
+        "quadrotor",
+        "se2xr",
+        SE2xR,
+        (("R^T R_d", 9), ("R^T (r_d - r)", 3), ("R^T e3", 3), ("xi", 6), ("xi_d", 6), ("u_d", 4)),
+        _quadrotor_se2xr,
+        lift_identity,
+        action_map_identity,
+        "SE(2) x R reduction: (q^-1 q_d, R^T e3, xi, xi_d, u_d), h = id",
+    )
+)
+
+#: The variant a deployed tracker uses by default: the largest reduction of each system.
+FULL_REDUCTION = {"particle": "tr3xr3", "astrobee": "se3", "quadrotor": "se2xr"}
+
+
+def variant_names(system: str) -> list[str]:
+    return [v for (s, v) in VARIANTS if s == system]
+
+
+def get_variant(system: str, name: str | None = None) -> Variant:
+    """Look up a registered variant; None means the system's full reduction."""
+    if name is None:
+        if system not in FULL_REDUCTION:
+            raise ConfigError(f"unknown system '{system}'; known systems: {sorted(FULL_REDUCTION)}")
+        name = FULL_REDUCTION[system]
+    try:
+        return VARIANTS[(system, name)]
+    except KeyError:
+        known = variant_names(system)
+        if not known:
+            raise ConfigError(f"unknown system '{system}'; known systems: {sorted(FULL_REDUCTION)}") from None
+        raise ConfigError(f"unknown variant '{name}' for system '{system}'; known variants: {known}") from None
+
+
+def all_variants() -> list[Variant]:
+    return list(VARIANTS.values())

@@ -1,0 +1,57 @@
+"""The robots: one module each, same small interface (see base.System)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from .. import config
+from .astrobee import Astrobee, AstrobeeProfile
+from .base import PROFILE_DIR, System, check_profile_shapes, load_profile
+from .particle import Particle, ParticleProfile, PointMassState
+from .quadrotor import Quadrotor, QuadrotorProfile
+from .rigid_body import RigidBodyState
+
+SYSTEMS: dict[str, tuple[type[System], type]] = {
+    "particle": (Particle, ParticleProfile),
+    "astrobee": (Astrobee, AstrobeeProfile),
+    "quadrotor": (Quadrotor, QuadrotorProfile),
+}
+
+
+def system_names() -> list[str]:
+    return list(SYSTEMS)
+
+
+def make_system(name: str, profile_path: str | Path | None = None) -> System:
+    """Build a system from its shipped profile (or a user profile YAML of the same schema)."""
+    if name not in SYSTEMS:
+        raise config.ConfigError(f"unknown system '{name}'; known systems: {system_names()}")
+    if profile_path is None:
+        return _default_system(name)
+    cls, profile_cls = SYSTEMS[name]
+    profile, path = load_profile(profile_cls, name, profile_path)
+    check_profile_shapes(profile, cls.action_dim, str(path))
+    return cls(profile)
+
+
+@lru_cache(maxsize=None)
+def _default_system(name: str) -> System:
+    cls, profile_cls = SYSTEMS[name]
+    profile, path = load_profile(profile_cls, name)
+    check_profile_shapes(profile, cls.action_dim, str(path))
+    return cls(profile)
+
+
+__all__ = [
+    "PROFILE_DIR",
+    "SYSTEMS",
+    "Astrobee",
+    "Particle",
+    "PointMassState",
+    "Quadrotor",
+    "RigidBodyState",
+    "System",
+    "make_system",
+    "system_names",
+]

@@ -1,0 +1,180 @@
+"""What every system shares: profile pieces, the action box, ρ, and the small System interface."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+
+from .. import config
+
+PROFILE_DIR = Path(__file__).resolve().parent.parent / "profiles"
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator box, per channel, in actuator units (N, N·m)."""
+
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class ActionMap:
+    """Normalised policy action a -> actuator command u = center + scale * a (per channel)."""
+
+    center: tuple[float, ...]
+    scale: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Rho:
+    """Reference-action distribution ρ: independent Gaussians per channel, clipped to the limits."""
+
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Termination:
+    """Episode ends (terminated) when an error leaves these bounds; truncated after episode_steps."""
+
+    max_position_error: float  # m
+    max_velocity_error: float  # m/s (particle: |v - v_d|; rigid bodies: |v| and |v_d|)
+    max_angular_speed: float  # rad/s (rigid bodies: |ω| and |ω_d|; unused for the particle)
+    penalty: float  # subtracted from the reward on termination, so ending early never pays
+    episode_steps: int
+
+
+@dataclass(frozen=True)
+class ReferenceRanges:
+    """Ranges of the planned evaluation references (Lissajous), see references.py."""
+
+    position_amplitude: tuple[float, float, float]  # m, per axis, max |A|
+    frequency: tuple[float, float]  # Hz, [low, high]
+    angular_rate_amplitude: float = 0.0  # rad/s (Astrobee attitude reference)
+    yaw_amplitude: float = 0.0  # rad (Quadrotor yaw reference)
+
+
+def as_array(values) -> jax.Array:
+    return jnp.asarray(values, dtype=jnp.float32)
+
+
+@dataclass(frozen=True)
+class System:
+    """A robot: profile, one-period dynamics, inverse dynamics, costs, ρ and initial-state sampling.
+
+    Subclasses are frozen dataclasses holding only the (hashable) profile, so jitted functions can
+    close over them. Actions u are in actuator units; `clip` is the one place limits are applied.
+    """
+
+    profile: object
+    name: ClassVar[str] = ""
+    action_dim: ClassVar[int] = 0
+    action_labels: ClassVar[tuple[str, ...]] = ()
+
+    # --- action box -------------------------------------------------------------------------
+    @property
+    def u_lower(self):
+        return as_array(self.profile.limits.lower)
+
+    @property
+    def u_upper(self):
+        return as_array(self.profile.limits.upper)
+
+    @property
+    def action_center(self):
+        return as_array(self.profile.action.center)
+
+    @property
+    def action_scale(self):
+        return as_array(self.profile.action.scale)
+
+    @property
+    def dt(self) -> float:
+        return self.profile.dt
+
+    def clip(self, u):
+        """Saturate a command to the actuator limits (the only place limits are enforced)."""
+        return jnp.clip(u, self.u_lower, self.u_upper)
+
+    def to_actuator(self, a):
+        """Normalised action -> actuator units (before clipping)."""
+        return self.action_center + self.action_scale * a
+
+    def to_normalised(self, u):
+        return (u - self.action_center) / self.action_scale
+
+    def sample_rho(self, key):
+        """u_d ~ ρ: Gaussian per channel (profile.rho), clipped so every reference action is feasible."""
+        rho = self.profile.rho
+        u = as_array(rho.mean) + as_array(rho.std) * jax.random.normal(key, (self.action_dim,))
+        return self.clip(u)
+
+    def effort_cost(self, u, u_d):
+        """J_U(u, u_d) = c_u |(u - u_d) / scale|: the paper's effort cost in normalised actuator units."""
+        return self.profile.costs.c_u * jnp.linalg.norm((u - u_d) / self.action_scale)
+
+    def hash(self) -> str:
+        return config.stable_hash(self.profile)
+
+    # --- to be provided by each system -------------------------------------------------------
+    def step(self, x, u):  # pragma: no cover - interface
+        """x_{t+1} = f(x_t, u_t) over one control period dt (zero-order hold on u)."""
+        raise NotImplementedError
+
+    def inverse_dynamics(self, x, xdot):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def tracking_cost(self, x, x_d):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def sample_reference_state(self, key):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def perturb(self, key, x_d):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def terminated(self, x, x_d):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def flatten(self, x):  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+def alpha(y, c_r, a_r):
+    """α(y) = c_r |y| + tanh(a_r |y|) - 1 (paper, eq. point_particle_tracking_cost)."""
+    n = jnp.linalg.norm(y)
+    return c_r * n + jnp.tanh(a_r * n) - 1.0
+
+
+def check_profile_shapes(profile, n: int, where: str):
+    """Every per-channel tuple in a profile must have one entry per actuator channel."""
+    for group, fields in (("limits", ("lower", "upper")), ("action", ("center", "scale")), ("rho", ("mean", "std"))):
+        for f in fields:
+            values = getattr(getattr(profile, group), f)
+            if len(values) != n:
+                raise config.ConfigError(f"{where}: {group}.{f} needs {n} values, got {len(values)}")
+    lo, hi = profile.limits.lower, profile.limits.upper
+    if any(a >= b for a, b in zip(lo, hi)):
+        raise config.ConfigError(f"{where}: limits.lower must be < limits.upper, got {lo} / {hi}")
+    if any(s <= 0 for s in profile.action.scale):
+        raise config.ConfigError(f"{where}: action.scale must be positive, got {profile.action.scale}")
+    if profile.dt <= 0 or profile.substeps < 1:
+        raise config.ConfigError(f"{where}: need dt > 0 and substeps >= 1, got {profile.dt}, {profile.substeps}")
+
+
+def load_profile(cls, system_name: str, path: str | Path | None = None):
+    path = Path(path) if path is not None else PROFILE_DIR / f"{system_name}.yaml"
+    profile = config.load(cls, path)
+    if profile.name != system_name:
+        raise config.ConfigError(f"{path}: profile is for system '{profile.name}', expected '{system_name}'")
+    return profile, path
+
+
+def replace(obj, **changes):
+    return dataclasses.replace(obj, **changes)

@@ -1,0 +1,100 @@
+"""The tracking MDP of the paper (Def. 3), as a pure, jittable, vmappable environment.
+
+State s = (x, x_d, u_d); action u; transitions x+ = f(x, u), x_d+ = f(x_d, u_d), u_d+ ~ ρ;
+reward R(s, u) = -J_X(x, x_d) - J_U(u, u_d). A variant (quotients.py) only changes what the
+policy observes, p(s), and how its normalised action is lifted to u.
+
+API in the gymnax/brax style:
+    obs, state = env.reset(key)
+    obs, state, reward, done, info = env.step(key, state, action)
+`step` auto-resets: when an episode ends, the returned obs/state are those of a fresh episode
+(`jnp.where` over the state tree), and info carries `terminated`/`truncated` for the old one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from .quotients import Variant, get_variant
+from .systems import System, make_system
+
+
+@jax.tree_util.register_dataclass
+@dataclass(frozen=True)
+class TrackingState:
+    """s = (x, x_d, u_d) plus the step counter t of the current episode."""
+
+    x: object
+    x_d: object
+    u_d: jax.Array
+    t: jax.Array
+
+
+def transition(system: System, s: TrackingState, u, u_d_next) -> TrackingState:
+    """τ(s, u) with the draw u_d+ given: (f(x, u), f(x_d, u_d), u_d+)."""
+    return TrackingState(x=system.step(s.x, u), x_d=system.step(s.x_d, s.u_d), u_d=u_d_next, t=s.t + 1)
+
+
+def reward(system: System, s: TrackingState, u):
+    """R(s, u) = -J_X(x, x_d) - J_U(u, u_d) (paper, eq. tracking_mdp_reward)."""
+    return -system.tracking_cost(s.x, s.x_d) - system.effort_cost(u, s.u_d)
+
+
+def initial_state(system: System, key) -> TrackingState:
+    """s_0: x_d from the profile's reference distribution, x offset from it, u_d ~ ρ."""
+    k1, k2, k3 = jax.random.split(key, 3)
+    x_d = system.sample_reference_state(k1)
+    return TrackingState(x=system.perturb(k2, x_d), x_d=x_d, u_d=system.sample_rho(k3), t=jnp.int32(0))
+
+
+class TrackingEnv:
+    """Tracking MDP for one (system, variant); normalised actions in, p(s) out."""
+
+    def __init__(self, system: System | str, variant: Variant | str | None = None):
+        self.system = make_system(system) if isinstance(system, str) else system
+        if variant is None or isinstance(variant, str):
+            variant = get_variant(self.system.name, variant)
+        self.variant = variant
+        if self.variant.system != self.system.name:
+            raise ValueError(f"variant {self.variant.key} does not belong to system '{self.system.name}'")
+
+    @property
+    def obs_size(self) -> int:
+        return self.variant.obs_size
+
+    @property
+    def action_size(self) -> int:
+        return self.system.action_dim
+
+    @property
+    def episode_steps(self) -> int:
+        return self.system.profile.termination.episode_steps
+
+    def observe(self, s: TrackingState):
+        return self.variant.observe(self.system, s)
+
+    def command(self, s: TrackingState, action):
+        """Normalised policy action -> actuator command: lift, then clip (the one place limits apply)."""
+        return self.system.clip(self.variant.lift(self.system, s, action))
+
+    def reset(self, key):
+        s = initial_state(self.system, key)
+        return self.observe(s), s
+
+    def step(self, key, s: TrackingState, action):
+        k_rho, k_reset = jax.random.split(key)
+        u = self.command(s, action)
+        r = reward(self.system, s, u)
+        s_next = transition(self.system, s, u, self.system.sample_rho(k_rho))
+        terminated = self.system.terminated(s_next.x, s_next.x_d)
+        truncated = (s_next.t >= self.episode_steps) & ~terminated
+        penalty = self.system.profile.termination.penalty
+        r = r - penalty * terminated.astype(r.dtype)
+        done = terminated | truncated
+        s_reset = initial_state(self.system, k_reset)
+        s_out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s_reset, s_next)
+        info = {"terminated": terminated, "truncated": truncated, "obs_final": self.observe(s_next)}
+        return self.observe(s_out), s_out, r, done, info

@@ -1,0 +1,151 @@
+"""The package honours the ament_python contract when built by colcon.
+
+Builds a clean copy of the repository with the colcon that sits next to the
+running interpreter (the project venv), then checks the install tree the way
+ROS 2 tooling (`ros2 run`, ament_index_python) will use it.
+"""
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[1]
+PKG = 'eqtrack_ros'
+# Never copied into the colcon workspace: local envs, previous builds, caches.
+_IGNORE = shutil.ignore_patterns(
+    '.git', '.venv', 'venv', 'build', 'install', 'log', 'runs',
+    '__pycache__', '*.pyc', '*.egg-info', '.pytest_cache')
+
+
+def _colcon():
+    exe = Path(sys.executable).parent / 'colcon'
+    if not exe.exists():
+        pytest.fail(f'colcon not found next to {sys.executable}; '
+                    "install the dev extras: pip install -e '.[dev]'")
+    return exe
+
+
+def _shebang_interpreter(script: Path) -> str:
+    """Interpreter a console script will run under.
+
+    setuptools writes '#!/path/python', or for very long paths a
+    '#!/bin/sh' + "'''exec' /path/python ..." trampoline.
+    """
+    lines = script.read_text().splitlines()
+    first = lines[0]
+    assert first.startswith('#!'), f'{script} has no shebang: {first!r}'
+    if first.strip() == '#!/bin/sh' and len(lines) > 1 and "'''exec'" in lines[1]:
+        return shlex.split(lines[1].replace("'''exec'", '', 1))[0]
+    return shlex.split(first[2:])[0]
+
+
+@pytest.fixture(scope='module')
+def colcon_ws(tmp_path_factory):
+    ws = tmp_path_factory.mktemp('colcon_ws')
+    src = ws / 'src' / PKG
+    shutil.copytree(REPO, src, ignore=_IGNORE, symlinks=True)
+    env = dict(os.environ)
+    env['COLCON_HOME'] = str(ws / 'colcon_home')  # ignore user defaults
+    for var in ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'CMAKE_PREFIX_PATH'):
+        env.pop(var, None)
+    cmd = [
+        str(_colcon()), 'build',
+        '--base-paths', str(ws / 'src'),
+        '--build-base', str(ws / 'build'),
+        '--install-base', str(ws / 'install'),
+        '--packages-select', PKG,
+        '--event-handlers', 'console_direct+',
+    ]
+    # --log-base is a global colcon option: it goes before the verb.
+    cmd.insert(1, '--log-base')
+    cmd.insert(2, str(ws / 'log'))
+    proc = subprocess.run(cmd, cwd=ws, env=env, stdin=subprocess.DEVNULL,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, (
+        f'colcon build failed ({proc.returncode})\n'
+        f'STDOUT:\n{proc.stdout[-8000:]}\nSTDERR:\n{proc.stderr[-8000:]}')
+    return ws
+
+
+def _sourced(ws: Path, script: str) -> subprocess.CompletedProcess:
+    """Run `script` in bash after `source install/setup.bash`."""
+    env = dict(os.environ)
+    for var in ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH'):
+        env.pop(var, None)
+    return subprocess.run(
+        ['bash', '-c', f'source {shlex.quote(str(ws / "install" / "setup.bash"))} && {script}'],
+        cwd=ws, env=env, stdin=subprocess.DEVNULL,
+        capture_output=True, text=True, timeout=300)
+
+
+def test_repo_not_polluted_by_build(colcon_ws):
+    for name in ('build', 'install', 'log'):
+        assert not (colcon_ws / 'src' / PKG / name).exists()
+
+
+def test_executable_installed_in_lib_pkg(colcon_ws):
+    exe = colcon_ws / 'install' / PKG / 'lib' / PKG / 'eqtrack'
+    assert exe.is_file(), f'missing {exe}'
+    assert os.access(exe, os.X_OK), f'{exe} is not executable'
+
+
+def test_executable_shebang_has_project_deps(colcon_ws):
+    exe = colcon_ws / 'install' / PKG / 'lib' / PKG / 'eqtrack'
+    interp = _shebang_interpreter(exe)
+    assert Path(interp).is_absolute(), interp
+    # The interpreter that colcon ran under (the venv) is baked in, and it
+    # must be able to import the heavy runtime dependencies.
+    assert os.path.realpath(Path(interp).parent) == os.path.realpath(
+        Path(sys.executable).parent), (interp, sys.executable)
+    proc = subprocess.run([interp, '-c', 'import jax, optax, numpy, yaml, rclpy'],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_ament_index_marker_and_manifest(colcon_ws):
+    prefix = colcon_ws / 'install' / PKG
+    assert (prefix / 'share' / 'ament_index' / 'resource_index'
+            / 'packages' / PKG).is_file()
+    assert (prefix / 'share' / PKG / 'package.xml').is_file()
+
+
+def test_ament_index_resolves_after_sourcing(colcon_ws):
+    prefix = colcon_ws / 'install' / PKG
+    code = (
+        'import os, eqtrack_ros; '
+        'from ament_index_python.packages import '
+        'get_package_prefix, get_package_share_directory; '
+        f'print(get_package_prefix({PKG!r})); '
+        f'print(get_package_share_directory({PKG!r})); '
+        'print(os.path.dirname(eqtrack_ros.__file__))'
+    )
+    proc = _sourced(colcon_ws, f'{shlex.quote(sys.executable)} -c {shlex.quote(code)}')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    got_prefix, got_share, got_mod = proc.stdout.strip().splitlines()[-3:]
+    assert os.path.realpath(got_prefix) == os.path.realpath(prefix)
+    assert (Path(got_share) / 'package.xml').is_file()
+    # The sourced workspace, not the editable checkout, provides the module.
+    assert os.path.realpath(got_mod).startswith(os.path.realpath(prefix))
+
+
+def test_installed_simulator_package(colcon_ws):
+    code = 'import eqtrack_sim, os; print(os.path.dirname(eqtrack_sim.__file__))'
+    proc = _sourced(colcon_ws, f'{shlex.quote(sys.executable)} -c {shlex.quote(code)}')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    prefix = colcon_ws / 'install' / PKG
+    assert os.path.realpath(proc.stdout.strip().splitlines()[-1]).startswith(
+        os.path.realpath(prefix))
+
+
+def test_installed_executable_help(colcon_ws):
+    if not (REPO / PKG / 'cli.py').exists():
+        pytest.skip('eqtrack_ros/cli.py not written yet')
+    exe = colcon_ws / 'install' / PKG / 'lib' / PKG / 'eqtrack'
+    proc = _sourced(colcon_ws, f'{shlex.quote(str(exe))} --help')
+    assert proc.returncode == 0, proc.stdout + proc.stderr
