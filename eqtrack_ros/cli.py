@@ -1,67 +1,13 @@
-"""`eqtrack`: the command-line entry point. Subcommands import their modules lazily, so --help is fast."""
+"""`eqtrack`: the command-line entry point; subcommands live in eqtrack_ros/commands/."""
 
 from __future__ import annotations
 
 import argparse
-import json
+import importlib
+import pkgutil
 import sys
-from pathlib import Path
 
-
-def _cmd_verify_symmetry(args) -> int:
-    from . import verify
-    from .quotients import all_variants, get_variant
-    from .systems import make_system
-
-    if args.variant and not args.system:
-        raise SystemExit("eqtrack verify-symmetry: --variant needs --system")
-    if args.system:
-        variants = [get_variant(args.system, args.variant)] if args.variant else None
-        if variants is None:
-            variants = [v for v in all_variants() if v.system == args.system]
-            if not variants:
-                get_variant(args.system)  # raises the "unknown system" message
-    else:
-        variants = all_variants()
-    reports = [
-        verify.verify_variant(make_system(v.system, args.profile), v, samples=args.samples, seed=args.seed)
-        for v in variants
-    ]
-    print(verify.format_table(reports))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps([r.as_dict() for r in reports], indent=2) + "\n")
-    failed = [f"{r.system}/{r.variant}" for r in reports if not r.passed]
-    if failed:
-        print(f"FAILED: {', '.join(failed)} exceed the tolerance", file=sys.stderr)
-        return 1
-    print(f"all {len(reports)} variants pass")
-    return 0
-
-
-def _cmd_rollout(args) -> int:
-    import jax
-    import jax.numpy as jnp
-
-    from .tracking import TrackingEnv
-
-    env = TrackingEnv(args.system, args.variant)
-    keys = jax.random.split(jax.random.PRNGKey(args.seed), args.envs)
-    obs, state = jax.vmap(env.reset)(keys)
-
-    def body(carry, key):
-        state = carry
-        action = jnp.zeros((args.envs, env.action_size))  # a = 0: the lifted "do nothing" policy
-        obs, state, reward, done, _ = jax.vmap(env.step)(jax.random.split(key, args.envs), state, action)
-        return state, (reward, done)
-
-    _, (rewards, dones) = jax.lax.scan(jax.jit(body), state, jax.random.split(jax.random.PRNGKey(args.seed + 1), args.steps))
-    print(
-        f"{env.system.name}/{env.variant.name}: {args.envs} envs x {args.steps} steps of a = 0 "
-        f"(obs size {env.obs_size}, action size {env.action_size}, dt {env.system.dt} s): "
-        f"mean reward per step {float(rewards.mean()):.3f}, episodes ended {int(dones.sum())}"
-    )
-    return 0
+from . import commands
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -69,24 +15,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="eqtrack", description="Symmetry-reduced RL tracking controllers for free-flying robots."
     )
     sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("verify-symmetry", help="check that each variant's (p, h) is an MDP homomorphism")
-    p.add_argument("--system", help="one system (default: all)")
-    p.add_argument("--variant", help="one variant of --system (default: all of them)")
-    p.add_argument("--profile", help="profile YAML to use instead of the shipped one")
-    p.add_argument("--samples", type=int, default=512, help="random (s, u, g) triples per variant")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--json", help="write the residual table to this JSON file")
-    p.set_defaults(func=_cmd_verify_symmetry)
-
-    p = sub.add_parser("rollout", help="roll out the tracking MDP with a = 0 (a smoke test of the environment)")
-    p.add_argument("--system", required=True)
-    p.add_argument("--variant", help="default: the full reduction")
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--envs", type=int, default=16)
-    p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=_cmd_rollout)
-
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        importlib.import_module(f"{commands.__name__}.{info.name}").register(sub)
     return parser
 
 
