@@ -1,0 +1,345 @@
+"""The policy file: save / load / validate a trained actor, and run it (jax or numpy).
+
+A policy is two files with the same stem:
+  <name>.npz   weights (actor.<i>.w, actor.<i>.b, actor.log_std) and the observation-normalisation
+               statistics (obs_norm.mean, obs_norm.var) the actor was trained with;
+  <name>.json  what the weights mean: system, variant, profile name + hash of its values, dt,
+               observation layout and size, action size and scaling, network architecture,
+               training steps, seed, config, package version, git commit, evaluation summary.
+
+One loader (`load_policy`) is used everywhere (evaluation, the tracker node, replay). It validates
+everything and raises `PolicyError` naming the file and the problem. The deterministic action is
+the Gaussian mean: `mean_action(obs)` (jax-traceable, vmappable, jit once) or `act_numpy(obs)`
+(a numpy forward pass, tested equal to the jax one) for a per-control-step call without jax.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import ConfigError
+
+FORMAT_VERSION = 1
+SOURCE_POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
+ACTIVATIONS = ("tanh", "relu")
+OBS_EPS = 1e-8  # added to the running variance before the square root
+
+
+class PolicyError(ConfigError):
+    """A policy file is missing, malformed, or does not match the running system (a ValueError)."""
+
+
+# --- the one shared inference function ------------------------------------------------------
+
+
+def normalise_obs(xp, obs, mean, var, clip):
+    """(obs - mean) / sqrt(var + eps), clipped to ±clip: identical for every variant."""
+    return xp.clip((obs - mean) / xp.sqrt(var + OBS_EPS), -clip, clip)
+
+
+def mlp(xp, layers, x, activation: str = "tanh"):
+    """Dense layers [(w, b), ...]; `activation` between layers, linear output. xp = numpy or jax.numpy."""
+    act = xp.tanh if activation == "tanh" else (lambda z: xp.maximum(z, 0.0))
+    for i, (w, b) in enumerate(layers):
+        x = x @ w + b
+        if i < len(layers) - 1:
+            x = act(x)
+    return x
+
+
+# --- file format ----------------------------------------------------------------------------
+
+
+def _stem(path) -> Path:
+    path = Path(path)
+    return path.with_suffix("") if path.suffix in (".json", ".npz") else path
+
+
+def policy_arrays(actor_layers, log_std, obs_mean, obs_var) -> dict[str, np.ndarray]:
+    """Flatten the actor + normalisation statistics to the npz key layout."""
+    arrays = {}
+    for i, (w, b) in enumerate(actor_layers):
+        arrays[f"actor.{i}.w"] = np.asarray(w, dtype=np.float32)
+        arrays[f"actor.{i}.b"] = np.asarray(b, dtype=np.float32)
+    arrays["actor.log_std"] = np.asarray(log_std, dtype=np.float32)
+    arrays["obs_norm.mean"] = np.asarray(obs_mean, dtype=np.float32)
+    arrays["obs_norm.var"] = np.asarray(obs_var, dtype=np.float32)
+    return arrays
+
+
+def save_policy(
+    path_stem,
+    system,
+    variant,
+    actor_layers,
+    log_std,
+    obs_mean,
+    obs_var,
+    *,
+    hidden: tuple[int, ...],
+    activation: str = "tanh",
+    obs_clip: float = 10.0,
+    training: dict | None = None,
+    evaluation: dict | None = None,
+) -> Path:
+    """Write <stem>.npz + <stem>.json for an actor trained on (system, variant); returns the .json path."""
+    from . import __version__
+
+    stem = _stem(path_stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    arrays = policy_arrays(actor_layers, log_std, obs_mean, obs_var)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "system": system.name,
+        "variant": variant.name,
+        "profile": {"name": system.profile.name, "hash": system.hash()},
+        "dt": float(system.dt),
+        "observation": {
+            "size": int(variant.obs_size),
+            "layout": [[n, int(k)] for n, k in variant.layout],
+            "normalisation": {"kind": "running_mean_std", "clip": float(obs_clip), "eps": OBS_EPS},
+        },
+        "action": {
+            "size": int(system.action_dim),
+            "labels": list(system.action_labels),
+            "normalised": "u = lift(s, a) then clip to limits; identity lift: u = center + scale * a",
+            "center": [float(v) for v in system.profile.action.center],
+            "scale": [float(v) for v in system.profile.action.scale],
+            "lower": [float(v) for v in system.profile.limits.lower],
+            "upper": [float(v) for v in system.profile.limits.upper],
+            "lift": variant.lift.__name__,
+        },
+        "network": {"kind": "mlp_gaussian", "hidden": [int(h) for h in hidden], "activation": activation},
+        "training": training or {},
+        "package_version": __version__,
+        "evaluation": evaluation,
+    }
+    with open(stem.with_suffix(".npz"), "wb") as fh:
+        np.savez(fh, **arrays)
+    stem.with_suffix(".json").write_text(json.dumps(meta, indent=2, sort_keys=False) + "\n")
+    return stem.with_suffix(".json")
+
+
+def update_metadata(path, **fields) -> Path:
+    """Add or replace top-level .json fields (e.g. evaluation=summary) without touching the weights."""
+    path = _stem(path).with_suffix(".json")
+    meta = _read_json(path)
+    meta.update(fields)
+    path.write_text(json.dumps(meta, indent=2) + "\n")
+    return path
+
+
+# --- loading and validation -----------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Policy:
+    """A validated policy: the actor's mean as a jax-traceable and a numpy function."""
+
+    path: Path
+    system_name: str
+    variant: Any  # quotients.Variant
+    metadata: dict
+    layers: tuple[tuple[np.ndarray, np.ndarray], ...]
+    log_std: np.ndarray
+    obs_mean: np.ndarray
+    obs_var: np.ndarray
+    obs_clip: float
+    activation: str
+
+    @property
+    def obs_size(self) -> int:
+        return int(self.obs_mean.shape[0])
+
+    @property
+    def action_size(self) -> int:
+        return int(self.log_std.shape[0])
+
+    def mean_action(self, obs):
+        """Deterministic normalised action π̃(p(s)) (jax-traceable; obs of shape (..., obs_size))."""
+        import jax.numpy as jnp
+
+        # numpy weights enter the trace as constants (no device arrays cached across traces)
+        x = normalise_obs(jnp, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var, self.obs_clip)
+        return mlp(jnp, self.layers, x, self.activation)
+
+    def act_numpy(self, obs) -> np.ndarray:
+        """The same forward pass in numpy (float32), for a per-step call that needs no jit."""
+        obs = np.asarray(obs, dtype=np.float32)
+        x = normalise_obs(np, obs, self.obs_mean, self.obs_var, np.float32(self.obs_clip))
+        return mlp(np, self.layers, x, self.activation).astype(np.float32)
+
+    def controller(self, system):
+        """Controller whose command(s) = clip(lift(s, π̃(p(s)))): the deployed tracking policy."""
+        from .control import Controller
+
+        _check_profile(self.path, self.metadata, system)
+        variant = self.variant
+
+        def command(s):
+            a = self.mean_action(variant.observe(system, s))
+            return system.clip(variant.lift(system, s, a))
+
+        return Controller(name=f"policy:{variant.key}", system=system, command=command)
+
+
+def _read_json(path: Path) -> dict:
+    if not path.is_file():
+        raise PolicyError(f"{path}: policy metadata file not found")
+    try:
+        meta = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise PolicyError(f"{path}: invalid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise PolicyError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    return meta
+
+
+def _require(meta: dict, path: Path, *keys):
+    node = meta
+    for i, k in enumerate(keys):
+        if not isinstance(node, dict) or k not in node:
+            raise PolicyError(f"{path}: missing field '{'.'.join(keys[: i + 1])}'")
+        node = node[k]
+    return node
+
+
+def _check_profile(path: Path, meta: dict, system) -> None:
+    name = _require(meta, path, "profile", "name")
+    want = _require(meta, path, "profile", "hash")
+    if system.name != meta.get("system"):
+        raise PolicyError(f"{path}: policy is for system '{meta.get('system')}', the running system is '{system.name}'")
+    if name != system.profile.name or want != system.hash():
+        raise PolicyError(
+            f"{path}: profile mismatch: policy was trained on profile '{name}' (hash {want}), "
+            f"the running system has '{system.profile.name}' (hash {system.hash()})"
+        )
+    dt = _require(meta, path, "dt")
+    if not isinstance(dt, (int, float)) or not math.isclose(float(dt), system.dt, rel_tol=1e-9):
+        raise PolicyError(f"{path}: dt mismatch: policy {dt} s, running system {system.dt} s")
+
+
+def load_policy(path, system=None) -> Policy:
+    """Load and validate a policy (.json, .npz or their stem). `system` defaults to the shipped profile.
+
+    Raises PolicyError for: a missing file, unknown system/variant, a profile (or dt) that differs
+    from the running system's, an observation/action/weight shape mismatch, non-finite weights.
+    """
+    from .quotients import get_variant
+    from .systems import make_system
+
+    stem = _stem(path)
+    jpath, npath = stem.with_suffix(".json"), stem.with_suffix(".npz")
+    meta = _read_json(jpath)
+    if not npath.is_file():
+        raise PolicyError(f"{npath}: policy weights file not found")
+    version = meta.get("format_version")
+    if version != FORMAT_VERSION:
+        raise PolicyError(f"{jpath}: unsupported format_version {version!r} (expected {FORMAT_VERSION})")
+
+    system_name = _require(meta, jpath, "system")
+    variant_name = _require(meta, jpath, "variant")
+    try:
+        variant = get_variant(system_name, variant_name)
+        if system is None:
+            system = make_system(system_name)
+    except ConfigError as exc:
+        raise PolicyError(f"{jpath}: {exc}") from None
+    _check_profile(jpath, meta, system)
+
+    obs_size = _require(meta, jpath, "observation", "size")
+    layout = _require(meta, jpath, "observation", "layout")
+    if obs_size != variant.obs_size:
+        raise PolicyError(f"{jpath}: shape mismatch: observation size {obs_size}, variant {variant.key} has {variant.obs_size}")
+    if [list(x) for x in layout] != [[n, k] for n, k in variant.layout]:
+        raise PolicyError(f"{jpath}: observation layout {layout} differs from variant {variant.key}'s {list(variant.layout)}")
+    act_size = _require(meta, jpath, "action", "size")
+    if act_size != system.action_dim:
+        raise PolicyError(f"{jpath}: shape mismatch: action size {act_size}, system {system.name} has {system.action_dim}")
+    hidden = _require(meta, jpath, "network", "hidden")
+    activation = _require(meta, jpath, "network", "activation")
+    if activation not in ACTIVATIONS:
+        raise PolicyError(f"{jpath}: unknown activation '{activation}'; known: {list(ACTIVATIONS)}")
+    if not isinstance(hidden, list) or not all(isinstance(h, int) and h > 0 for h in hidden):
+        raise PolicyError(f"{jpath}: network.hidden must be a list of positive integers, got {hidden!r}")
+    obs_clip = float(meta["observation"].get("normalisation", {}).get("clip", 10.0))
+
+    try:
+        with np.load(npath, allow_pickle=False) as data:
+            arrays = {k: np.asarray(data[k]) for k in data.files}
+    except Exception as exc:  # zipfile/pickle errors: the file is not a valid npz
+        raise PolicyError(f"{npath}: cannot read weights: {exc}") from None
+
+    sizes = [obs_size, *hidden, act_size]
+    expected = {}
+    for i in range(len(sizes) - 1):
+        expected[f"actor.{i}.w"] = (sizes[i], sizes[i + 1])
+        expected[f"actor.{i}.b"] = (sizes[i + 1],)
+    expected["actor.log_std"] = (act_size,)
+    expected["obs_norm.mean"] = (obs_size,)
+    expected["obs_norm.var"] = (obs_size,)
+    for k, shape in expected.items():
+        if k not in arrays:
+            raise PolicyError(f"{npath}: missing array '{k}'")
+        if arrays[k].shape != shape:
+            raise PolicyError(f"{npath}: shape mismatch: '{k}' has shape {arrays[k].shape}, expected {shape}")
+        if not np.all(np.isfinite(arrays[k])):
+            raise PolicyError(f"{npath}: non-finite values in '{k}'")
+    extra = sorted(set(arrays) - set(expected))
+    if extra:
+        raise PolicyError(f"{npath}: unexpected arrays {extra}")
+    if np.any(arrays["obs_norm.var"] < 0):
+        raise PolicyError(f"{npath}: negative variance in 'obs_norm.var'")
+
+    f32 = lambda a: np.ascontiguousarray(a, dtype=np.float32)  # noqa: E731
+    layers = tuple((f32(arrays[f"actor.{i}.w"]), f32(arrays[f"actor.{i}.b"])) for i in range(len(sizes) - 1))
+    return Policy(
+        path=jpath,
+        system_name=system_name,
+        variant=variant,
+        metadata=meta,
+        layers=layers,
+        log_std=f32(arrays["actor.log_std"]),
+        obs_mean=f32(arrays["obs_norm.mean"]),
+        obs_var=f32(arrays["obs_norm.var"]),
+        obs_clip=obs_clip,
+        activation=activation,
+    )
+
+
+def _share_policy_dir() -> Path | None:
+    """share/eqtrack_ros/policies of a colcon install, or None without ament_index / the package."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    except Exception:
+        return None
+    try:
+        return Path(get_package_share_directory("eqtrack_ros")) / "policies"
+    except (PackageNotFoundError, LookupError, ValueError, OSError):
+        return None
+
+
+def default_policy_path(system_name: str, variant: str | None = None) -> Path:
+    """policies/<system>/<variant>.json (default variant: the full reduction), source tree first,
+    then the colcon share directory; returns the source-tree path when neither has it."""
+    from .quotients import FULL_REDUCTION
+
+    if variant is None:
+        if system_name not in FULL_REDUCTION:
+            raise PolicyError(f"unknown system '{system_name}'; known systems: {sorted(FULL_REDUCTION)}")
+        variant = FULL_REDUCTION[system_name]
+    rel = Path(system_name) / f"{variant}.json"
+    candidates = [SOURCE_POLICY_DIR / rel]
+    share = _share_policy_dir()
+    if share is not None:
+        candidates.append(share / rel)
+    for c in candidates:
+        if c.is_file():
+            return c
+    return candidates[0]
