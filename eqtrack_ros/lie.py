@@ -13,7 +13,7 @@ import jax.numpy as jnp
 # sin(t)/t and (1 - cos t)/t^2 lose all precision long before t underflows.
 _SMALL = 1e-2
 # Above this angle the SO(3) log recovers the axis from the symmetric part of R, because
-# vee(R - R^T) = 2 sin(t) n vanishes at pi and no longer determines the axis accurately.
+# the skew part of R, sin(t) n, vanishes at pi and no longer determines the axis accurately.
 _NEAR_PI = 2.5
 
 
@@ -60,7 +60,7 @@ def so3_exp(w):
 
 def so3_angle(R):
     """Rotation angle in [0, pi] of R, accurate over the whole range (atan2, not arccos)."""
-    a = vee(R - R.T)  # = sin(t) n
+    a = vee(R)  # skew part of R: sin(t) n
     c = 0.5 * (jnp.trace(R) - 1.0)
     return jnp.arctan2(jnp.linalg.norm(a), c)
 
@@ -68,7 +68,7 @@ def so3_angle(R):
 def so3_log(R):
     """Matrix logarithm of a rotation: R -> w in R^3 with |w| in [0, pi] and so3_exp(w) = R."""
     R = jnp.asarray(R)
-    a = vee(R - R.T)  # sin(t) n
+    a = vee(R)  # skew part of R: sin(t) n
     c = 0.5 * (jnp.trace(R) - 1.0)
     s = jnp.linalg.norm(a)
     theta = jnp.arctan2(s, c)

@@ -67,8 +67,13 @@ class Quadrotor(RigidBody):
 
     def wrench(self, u):
         """f = (0, 0, sum u), mu = (ℓ(u1 - u3), ℓ(u2 - u4), c(u1 - u2 + u3 - u4))."""
-        y = self.mixer @ u
-        return y[1:], jnp.array([0.0, 0.0, 1.0]) * y[0]
+        # Written out, not as mixer @ u: a fused multiply-add in the matmul leaves a ~1e-9 N·m torque
+        # at exact hover, which the open-loop-unstable attitude dynamics then amplify.
+        p = self.profile.physical
+        l, c = p.arm_length, p.yaw_moment_coefficient
+        mu = jnp.stack([l * (u[0] - u[2]), l * (u[1] - u[3]), c * ((u[0] + u[2]) - (u[1] + u[3]))])
+        thrust = (u[0] + u[2]) + (u[1] + u[3])
+        return mu, jnp.stack([jnp.zeros_like(thrust), jnp.zeros_like(thrust), thrust])
 
     def rotors_from_wrench(self, thrust, mu):
         """Inverse mixer: collective thrust [N] and body torque [N·m] -> rotor thrusts [N]."""

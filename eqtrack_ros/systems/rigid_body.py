@@ -91,31 +91,42 @@ class RigidBody(System):
 
     def twist_rate(self, R, w, v, mu, f):
         """(omega', v') from Euler's and Newton's equations in the body frame."""
-        J = self.inertia
-        w_dot = (mu - jnp.cross(w, J * w)) / J
+        w_dot = self.angular_acceleration(w, mu)
         v_dot = f / self.mass - jnp.cross(w, v)
         if self.gravity:
             v_dot = v_dot - self.gravity * (R.T @ E3)
         return w_dot, v_dot
 
-    def step(self, x: RigidBodyState, u) -> RigidBodyState:
-        """One control period: `substeps` explicit-midpoint steps on SE(3) x R^6, zero-order hold on u.
+    def angular_acceleration(self, w, mu):
+        """Euler's equation: omega' = J^-1 (mu - omega x J omega)."""
+        J = self.inertia
+        return (mu - jnp.cross(w, J * w)) / J
 
-        Each sub-step evaluates the twist rate at the start and at the midpoint (pose advanced by
-        exp(hat(xi) h/2)), then moves the pose by exp of the midpoint twist: second order, stays on
-        the group. R is re-orthonormalised once per period.
+    def step(self, x: RigidBodyState, u) -> RigidBodyState:
+        """One control period: `substeps` second-order steps on SE(3) x R^6, zero-order hold on u.
+
+        Rotation: explicit midpoint on Euler's equation, R <- R exp(h omega_mid) (stays on SO(3)).
+        Translation: the body-frame Newton equation v' = f/m - omega x v - g R^T e3 is exactly
+        d/dt (R^T v_w) for the world velocity v_w = R v, so each sub-step advances v_w with the
+        midpoint world acceleration and maps back, v = R^T v_w. This conserves linear momentum
+        exactly when force-free, and every operation is covariant under left actions that fix
+        gravity, so the symmetry of the paper's model is kept. R is re-orthonormalised per period.
         """
         mu, f = self.wrench(u)
         h = self.profile.dt / self.profile.substeps
+        a_body = f / self.mass
+        g_world = self.gravity * E3
 
         def substep(_, s):
             R, r, w, v = s
-            k1w, k1v = self.twist_rate(R, w, v, mu, f)
-            wm, vm = w + 0.5 * h * k1w, v + 0.5 * h * k1v
-            Rm = R @ lie.so3_exp(0.5 * h * w) if self.gravity else R
-            k2w, k2v = self.twist_rate(Rm, wm, vm, mu, f)
-            dR, dr = lie.se3_exp(h * jnp.concatenate([wm, vm]))
-            return R @ dR, r + R @ dr, w + h * k2w, v + h * k2v
+            w_mid = w + 0.5 * h * self.angular_acceleration(w, mu)
+            R_mid = R @ lie.so3_exp(0.5 * h * w)
+            R_next = R @ lie.so3_exp(h * w_mid)
+            a_world = R_mid @ a_body - g_world
+            v_world = R @ v
+            r_next = r + h * v_world + 0.5 * h * h * a_world
+            v_next = R_next.T @ (v_world + h * a_world)
+            return R_next, r_next, w + h * self.angular_acceleration(w_mid, mu), v_next
 
         R, r, w, v = jax.lax.fori_loop(0, self.profile.substeps, substep, (x.R, x.r, x.w, x.v))
         return RigidBodyState(R=lie.so3_project(R), r=r, w=w, v=v)
