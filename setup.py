@@ -51,6 +51,10 @@ data_files += tree_data_files('config', 'share/%s/config' % PACKAGE_NAME)
 # ---------------------------------------------------------------------------
 CONSOLE_SCRIPTS = [
     'eqtrack = eqtrack_ros.cli:main',
+    'tracker = eqtrack_ros.ros.tracker:main',
+    'sim = eqtrack_sim.node:main',
+    'reference = eqtrack_ros.ros.reference:main',
+    'closed_loop = eqtrack_ros.ros.closed_loop:main',
 ]
 
 setup(

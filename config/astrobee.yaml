@@ -1,0 +1,23 @@
+# ROS parameters for flying the astrobee: tracker --ros-args --params-file config/astrobee.yaml
+# (after colcon build: share/eqtrack_ros/config/astrobee.yaml). The /** wildcard applies to any node name
+# and namespace; each node reads the keys it declares.
+/**:
+  ros__parameters:
+    system: astrobee
+    # tracker
+    controller: policy          # or the analytic baseline: geometric
+    variant: ""                 # "" = the full reduction (se3)
+    policy: ""                  # "" = the shipped policies/astrobee/<variant>.json
+    stale_timeout: 0.5          # s without good odometry -> failsafe
+    log_bag: ""                 # directory for an MCAP bag, "" = none
+    world_frame: world
+    body_frame: base_link
+    # sim
+    lockstep: true
+    real_time_factor: 0.0       # 0 = as fast as lockstep allows
+    initial_offset: [0.2, -0.2, 0.1]
+    noise_position_std: 0.0
+    disturbance_force: [0.0, 0.0, 0.0]
+    # reference
+    seed: 0
+    duration: 30.0

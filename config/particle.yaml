@@ -1,0 +1,23 @@
+# ROS parameters for flying the particle: tracker --ros-args --params-file config/particle.yaml
+# (after colcon build: share/eqtrack_ros/config/particle.yaml). The /** wildcard applies to any node name
+# and namespace; each node reads the keys it declares.
+/**:
+  ros__parameters:
+    system: particle
+    # tracker
+    controller: policy          # or the analytic baseline: pd
+    variant: ""                 # "" = the full reduction (tr3xr3)
+    policy: ""                  # "" = the shipped policies/particle/<variant>.json
+    stale_timeout: 0.5          # s without good odometry -> failsafe
+    log_bag: ""                 # directory for an MCAP bag, "" = none
+    world_frame: world
+    body_frame: base_link
+    # sim
+    lockstep: true
+    real_time_factor: 0.0       # 0 = as fast as lockstep allows
+    initial_offset: [0.2, -0.2, 0.1]
+    noise_position_std: 0.0
+    disturbance_force: [0.0, 0.0, 0.0]
+    # reference
+    seed: 0
+    duration: 30.0

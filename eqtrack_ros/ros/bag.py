@@ -1,0 +1,230 @@
+"""rosbag2 bags in MCAP storage (metadata.yaml version 9) via rosbags: writer, recorder node, readers.
+
+`BagWriter` writes already-serialized CDR messages with their message definitions (from rosbags' Jazzy
+type store), so `ros2 bag info/play`, Foxglove, rosbags' AnyReader and mcap's reader all open the bag.
+`Recorder` is a node that subscribes to topics with raw (serialized) callbacks and writes every message
+as received, stamped with the node's clock (sim time under use_sim_time, as `ros2 bag record
+--use-sim-time`). `record_main` is the stand-alone recorder; SIGINT/SIGTERM close the bag cleanly.
+
+Reading (for closed_loop's summary and for replay, issue 6): `read_messages` yields deserialized
+messages in log-time order; `read_flight` collects odometry, reference, commands and diagnostics of a
+flight into arrays with the runtime's conventions.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+STORAGE = "mcap"
+VERSION = 9
+
+ODOM = ("odom", "nav_msgs/msg/Odometry")
+REFERENCE = ("reference", "trajectory_msgs/msg/MultiDOFJointTrajectory")
+WRENCH = ("cmd_wrench", "geometry_msgs/msg/WrenchStamped")
+ROTORS = ("cmd_rotor_thrusts", "std_msgs/msg/Float64MultiArray")
+DIAGNOSTICS = ("diagnostics", "diagnostic_msgs/msg/DiagnosticArray")
+CLOCK = ("/clock", "rosgraph_msgs/msg/Clock")
+LATCHED_TOPICS = {"reference"}
+
+
+def default_topics(system_name: str) -> list[tuple[str, str]]:
+    """The flight topics of one vehicle (relative names) for `system_name`."""
+    topics = [ODOM, REFERENCE, WRENCH, DIAGNOSTICS, CLOCK]
+    if system_name == "quadrotor":
+        topics.insert(3, ROTORS)
+    return topics
+
+
+def typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _qos(latched: bool):
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(sec=0, nsec=0)
+    return Qos(history=QosHistory.KEEP_LAST, depth=1 if latched else 20, reliability=QosReliability.RELIABLE,
+               durability=QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+               deadline=zero, lifespan=zero, liveliness=QosLiveliness.AUTOMATIC,
+               liveliness_lease_duration=zero, avoid_ros_namespace_conventions=False)
+
+
+class BagWriter:
+    """A rosbag2 (v9, MCAP) directory written from serialized CDR messages."""
+
+    def __init__(self, path):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = Writer(self.path, version=VERSION, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._store = typestore()
+        self._connections = {}
+        self.counts: dict[str, int] = {}
+        self.closed = False
+
+    def add_topic(self, topic: str, msgtype: str, latched: bool = False):
+        if topic not in self._connections:
+            self._connections[topic] = self._writer.add_connection(
+                topic, msgtype, typestore=self._store, offered_qos_profiles=[_qos(latched)])
+            self.counts[topic] = 0
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes):
+        if not self.closed:
+            self._writer.write(self._connections[topic], int(timestamp_ns), bytes(data))
+            self.counts[topic] += 1
+
+    def close(self):
+        if not self.closed:
+            self.closed = True
+            self._writer.close()
+
+
+def get_message(msgtype: str):
+    """'pkg/msg/Name' -> the generated Python message class (rosidl_runtime_py is not a dependency)."""
+    import importlib
+
+    pkg, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+def Recorder(path, topics, node_name: str = "recorder", **node_kwargs):
+    """A node recording `topics` [(name, msgtype)] into a new bag at `path` (call .close() at the end)."""
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    class _Recorder(Node):
+        def __init__(self):
+            super().__init__(node_name, **node_kwargs)
+            self.writer = BagWriter(path)
+            self._subs = []
+            for name, msgtype in topics:
+                latched = name in LATCHED_TOPICS
+                qos = QoSProfile(depth=1 if latched else 100, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                resolved = self.resolve_topic_name(name)
+                self.writer.add_topic(resolved, msgtype, latched)
+                sub = self.create_subscription(get_message(msgtype), name, self._callback(resolved), qos, raw=True)
+                self._subs.append(sub)
+
+        def _callback(self, topic):
+            def cb(data):
+                self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            return cb
+
+        def close(self):
+            self.writer.close()
+
+    return _Recorder()
+
+
+def record_main(argv=None):
+    """`python -m eqtrack_ros.ros.bag BAG --system S [--ros-args ...]`: record one vehicle's topics."""
+    import argparse
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    args_ros = rclpy.utilities.remove_ros_args(sys.argv if argv is None else argv)[1:]
+    parser = argparse.ArgumentParser(prog="recorder")
+    parser.add_argument("bag")
+    parser.add_argument("--system", required=True)
+    args = parser.parse_args(args_ros)
+    rclpy.init(args=sys.argv if argv is None else argv)
+    rec = None
+    try:
+        rec = Recorder(args.bag, default_topics(args.system))
+        rclpy.spin(rec)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if rec is not None:
+            rec.close()
+            rec.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+# --- reading ----------------------------------------------------------------------------------------
+
+
+class BagError(RuntimeError):
+    """A bag cannot be read as a flight: names the file and the problem."""
+
+
+def read_messages(path, topics=None):
+    """Yield (topic, msgtype, log_time_ns, message) in log-time order (rosbags AnyReader)."""
+    from rosbags.highlevel import AnyReader
+
+    store = typestore()
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, t, raw in reader.messages(connections=conns):
+            yield conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype)
+
+
+def read_raw(path, topics=None):
+    """Yield (topic, msgtype, log_time_ns, serialized bytes) as recorded (for republishing unchanged)."""
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([Path(path)], default_typestore=typestore()) as reader:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, t, raw in reader.messages(connections=conns):
+            yield conn.topic, conn.msgtype, t, raw
+
+
+@dataclass
+class Flight:
+    """What one vehicle's bag holds, as arrays (runtime conventions)."""
+
+    odometry: list = field(default_factory=list)  # runtime.Odometry
+    reference: object = None  # runtime.ReferenceTrajectory (the last one received)
+    references: int = 0
+    wrench_stamps_ns: list = field(default_factory=list)
+    wrench_torque: list = field(default_factory=list)
+    wrench_force: list = field(default_factory=list)
+    rotors: list = field(default_factory=list)
+    diagnostics: list = field(default_factory=list)  # dict of key/values per message
+    clock: int = 0
+    counts: dict = field(default_factory=dict)
+
+
+def read_flight(path, namespace: str = "") -> Flight:
+    """Collect a flight from a bag written by the recorder (topics under `namespace`)."""
+    from . import convert
+
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    name = {t: f"{ns}/{t}" for t, _ in (ODOM, REFERENCE, WRENCH, ROTORS, DIAGNOSTICS)}
+    flight = Flight()
+    for topic, _, _, msg in read_messages(path):
+        flight.counts[topic] = flight.counts.get(topic, 0) + 1
+        if topic == name["odom"]:
+            flight.odometry.append(convert.odometry_from_msg(msg))
+        elif topic == name["reference"]:
+            flight.reference = convert.reference_from_msg(msg)
+            flight.references += 1
+        elif topic == name["cmd_wrench"]:
+            stamp, torque, force = convert.wrench_from_msg(msg)
+            flight.wrench_stamps_ns.append(stamp)
+            flight.wrench_torque.append(torque)
+            flight.wrench_force.append(force)
+        elif topic == name["cmd_rotor_thrusts"]:
+            flight.rotors.append(np.asarray(msg.data, np.float64))
+        elif topic == name["diagnostics"]:
+            for st in msg.status:
+                flight.diagnostics.append({kv.key: kv.value for kv in st.values})
+        elif topic == "/clock":
+            flight.clock += 1
+    return flight
+
+
+if __name__ == "__main__":
+    sys.exit(record_main())

@@ -1,0 +1,243 @@
+"""`closed_loop`: fly sim + reference + tracker + recorder as separate processes over real DDS.
+
+    closed_loop --system quadrotor [--variant V | --controller NAME] [--duration 30] [--seed K]
+                [--reference-file F] [--bag DIR] [--json OUT] [--lockstep | --realtime]
+Prints a summary JSON: RMS tracking errors (metrics.py fields, `rms`/`rms_settled` as `eqtrack
+evaluate`, one trajectory), odom->command latency (measured by the sim: odometry published to command
+received, wall clock), wall time, real-time factor, steps, failsafe count and the bag path.
+The node executables are taken from the directory of this script when they are there (so an installed
+`closed_loop` flies the installed `tracker`), else run as `python -m` modules.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+MODULES = {"sim": "eqtrack_sim.node", "reference": "eqtrack_ros.ros.reference",
+           "tracker": "eqtrack_ros.ros.tracker"}
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="closed_loop", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--system", required=True, choices=["particle", "astrobee", "quadrotor"])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--variant", default="", help="policy variant (default: the full reduction)")
+    g.add_argument("--controller", default="policy", help="'policy' (default) or an analytic baseline")
+    ap.add_argument("--policy", default="", help="policy file (default: the shipped one)")
+    ap.add_argument("--duration", type=float, default=30.0, help="s of sim time (default 30)")
+    ap.add_argument("--reference-file", default="", help="CSV reference instead of a Lissajous draw")
+    ap.add_argument("--seed", type=int, default=0, help="Lissajous draw and sim noise seed")
+    ap.add_argument("--bag", default="", help="bag directory to create (default runs/bags/<system>-<time>)")
+    ap.add_argument("--json", default="", help="also write the summary here")
+    m = ap.add_mutually_exclusive_group()
+    m.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                   help="deterministic, as fast as the nodes allow (default)")
+    m.add_argument("--realtime", dest="lockstep", action="store_false", help="sim runs on a wall timer")
+    ap.add_argument("--real-time-factor", type=float, default=None,
+                    help="sim s per wall s (default: unthrottled in lockstep, 1 in realtime)")
+    ap.add_argument("--offset", type=float, nargs=3, default=[0.2, -0.2, 0.1], metavar=("DX", "DY", "DZ"),
+                    help="initial position offset from the reference start, m (default 0.2 -0.2 0.1)")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra sim parameter (e.g. noise_position_std:=0.01), repeatable")
+    ap.add_argument("--tracker-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="extra tracker parameter, repeatable")
+    ap.add_argument("--exe-dir", default="", help="directory holding the tracker/sim/reference executables")
+    ap.add_argument("--timeout", type=float, default=0.0, help="wall s before giving up (default: generous)")
+    return ap
+
+
+def _command(name: str, exe_dir: Path | None) -> list[str]:
+    if exe_dir is not None and (exe_dir / name).is_file():
+        return [str(exe_dir / name)]
+    return [sys.executable, "-m", MODULES[name]]
+
+
+def _params(d: dict) -> list[str]:
+    out = []
+    for k, v in d.items():
+        if isinstance(v, bool):
+            v = "true" if v else "false"
+        elif isinstance(v, (list, tuple)):
+            v = "[" + ",".join(repr(float(a)) for a in v) + "]"
+        elif isinstance(v, str):
+            v = "'" + v.replace("'", "''") + "'"  # a YAML string, also when empty or numeric-looking
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0):
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def fly(args) -> dict:
+    """Run one flight; returns the summary (raises RuntimeError with the logs' tails on failure)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    bag = Path(args.bag) if args.bag else Path("runs") / "bags" / f"{args.system}-{stamp}-{os.getpid()}"
+    if bag.exists():
+        raise RuntimeError(f"bag directory {bag} exists already; choose another --bag")
+    logdir = bag.parent / (bag.name + ".logs")
+    logdir.mkdir(parents=True, exist_ok=True)
+    stats_file = logdir / "sim_stats.json"
+    here = Path(sys.argv[0]).resolve().parent
+    exe_dir = Path(args.exe_dir) if args.exe_dir else (here if (here / "tracker").is_file() else None)
+    rtf = args.real_time_factor if args.real_time_factor is not None else (0.0 if args.lockstep else 1.0)
+    sim_time = {"use_sim_time": True}
+
+    sim_p = {"system": args.system, "lockstep": args.lockstep, "real_time_factor": rtf,
+             "duration": args.duration, "seed": args.seed, "initial_offset": list(args.offset),
+             "stats_file": str(stats_file)}
+    ref_p = {"system": args.system, "seed": args.seed, "duration": args.duration, "start_time": 0.0,
+             "file": args.reference_file}
+    trk_p = {"system": args.system, "controller": args.controller, "variant": args.variant,
+             "policy": args.policy, **sim_time}
+    if args.lockstep:
+        trk_p["stale_timeout"] = 2.0  # wall s: lockstep gaps are the tracker's own compute, not lost odometry
+
+    def extra(items):
+        return [a for item in items for a in ("-p", item)]
+
+    cmds = {
+        "recorder": [sys.executable, "-m", "eqtrack_ros.ros.bag", str(bag), "--system", args.system,
+                     "--ros-args", *_params(sim_time)],
+        "reference": _command("reference", exe_dir) + ["--ros-args", *_params(ref_p)],
+        "tracker": _command("tracker", exe_dir) + ["--ros-args", *_params(trk_p), *extra(args.tracker_param)],
+        "sim": _command("sim", exe_dir) + ["--ros-args", *_params(sim_p), *extra(args.sim_param)],
+    }
+    procs, logs = {}, {}
+    t0 = time.monotonic()
+    try:
+        for name, cmd in cmds.items():
+            logs[name] = open(logdir / f"{name}.log", "w")
+            procs[name] = subprocess.Popen(cmd, stdout=logs[name], stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        budget = args.timeout or (120.0 + (args.duration / rtf if rtf > 0 else args.duration))
+        while procs["sim"].poll() is None:
+            for name in ("tracker", "reference", "recorder"):
+                if procs[name].poll() is not None:
+                    raise RuntimeError(f"{name} exited early with code {procs[name].returncode}")
+            if time.monotonic() - t0 > budget:
+                raise RuntimeError(f"flight did not finish within {budget:.0f} s")
+            time.sleep(0.05)
+        if procs["sim"].returncode != 0:
+            raise RuntimeError(f"sim exited with code {procs['sim'].returncode}")
+        time.sleep(0.5)  # let the last command and diagnostics reach the recorder
+    except RuntimeError as exc:
+        for p in procs.values():
+            _stop(p, 5.0)
+        raise RuntimeError(f"{exc}\n" + _tails(logdir)) from None
+    finally:
+        codes = {name: _stop(p) for name, p in procs.items()}
+        for fh in logs.values():
+            fh.close()
+    wall = time.monotonic() - t0
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    if bad:
+        raise RuntimeError(f"processes did not exit cleanly: {bad}\n" + _tails(logdir))
+    stats = json.loads(stats_file.read_text())
+    summary = summarize(args.system, bag, stats)
+    summary.update({"controller": args.controller if args.controller != "policy" else _policy_name(logdir),
+                    "process_wall_s": wall, "lockstep": args.lockstep})
+    return summary
+
+
+def _policy_name(logdir: Path) -> str:
+    for line in (logdir / "tracker.log").read_text().splitlines():
+        if "tracking with " in line:
+            return line.split("tracking with ", 1)[1].split(" on ", 1)[0]
+    return "policy"
+
+
+def _tails(logdir: Path, n: int = 25) -> str:
+    out = []
+    for f in sorted(logdir.glob("*.log")):
+        lines = f.read_text(errors="replace").splitlines()[-n:]
+        out.append(f"--- {f.name} ---\n" + "\n".join(lines))
+    return "\n".join(out)
+
+
+def flight_errors(system, flight):
+    """(times, x, x_d) over the odometry samples that fall inside the reference's span."""
+    import jax
+    import numpy as np
+
+    from ..runtime import build_reference, odometry_state
+
+    traj = flight.reference
+    if traj is None:
+        raise RuntimeError("the bag holds no reference")
+    if not flight.odometry:
+        raise RuntimeError("the bag holds no odometry")
+    ref = build_reference(system, traj)
+    t = np.array([o.stamp for o in flight.odometry])
+    tau = t - traj.start
+    keep = (tau >= traj.times[0]) & (tau <= traj.times[-1])
+    odo = [o for o, k in zip(flight.odometry, keep) if k]
+    stack = lambda f: np.stack([f(o) for o in odo])  # noqa: E731
+    x = jax.vmap(lambda p, q, w, v: odometry_state(system, p, q, w, v))(
+        stack(lambda o: o.position), stack(lambda o: o.orientation), stack(lambda o: o.angular),
+        stack(lambda o: o.linear))
+    x_d, _ = jax.vmap(ref.sample)(np.asarray(tau[keep], np.float32))
+    return t[keep], x, x_d
+
+
+def summarize(system_name: str, bag: Path, stats: dict) -> dict:
+    from ..metrics import trajectory_rms
+    from ..systems import make_system
+    from .bag import read_flight
+
+    system = make_system(system_name)
+    flight = read_flight(bag)
+    times, x, x_d = flight_errors(system, flight)
+    rms = trajectory_rms(system, times, x, x_d)
+    def one(d):  # evaluate's schema for a single trajectory; JSON null where undefined (flight < settle)
+        return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in d.items()}
+
+    failsafe = max((int(d.get("failsafe_count", 0)) for d in flight.diagnostics), default=0)
+    return {
+        "system": system_name,
+        "trajectories": 1,
+        "seeds": 1,
+        "rms": one(rms["rms"]),
+        "rms_settled": one(rms["rms_settled"]),
+        "latency_ms": {k: stats["latency_ms"][k] for k in ("p50", "p99", "max")},
+        "wall_s": stats["wall_s"],
+        "sim_s": stats["sim_s"],
+        "real_time_factor": stats["real_time_factor"],
+        "steps": stats["steps"],
+        "lockstep_timeouts": stats["lockstep_timeouts"],
+        "failsafe_count": failsafe,
+        "bag": str(bag),
+        "messages": flight.counts,
+    }
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        summary = fly(args)
+    except RuntimeError as exc:
+        print(f"closed_loop: error: {exc}", file=sys.stderr)
+        return 1
+    text = json.dumps(summary, indent=2)
+    print(text)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

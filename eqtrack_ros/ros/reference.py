@@ -1,0 +1,83 @@
+"""`reference`: publishes a planned trajectory on `reference` (MultiDOFJointTrajectory, transient local).
+
+    reference --ros-args -p system:=quadrotor -p seed:=3 -p duration:=30.0
+    reference --ros-args -p system:=astrobee -p file:=my_plan.csv
+header.stamp is the start time: `start_time` (s, on the odometry clock), or, when negative, the node's
+clock now + `start_delay`. Transient-local durability lets a tracker that starts later still get it.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_S, _D, _I = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_INTEGER
+PARAMETERS = (
+    ("system", "", _S, "robot: particle, astrobee or quadrotor (required)"),
+    ("seed", 0, _I, "which Lissajous draw (the same draws as `eqtrack evaluate --seed`)"),
+    ("file", "", _S, "CSV trajectory (references.py format) instead of a Lissajous draw"),
+    ("duration", 0.0, _D, "s; 0 = the file's span, or 60 s for a Lissajous reference"),
+    ("sample_rate", 0.0, _D, "points per second; 0 = the control rate"),
+    ("start_time", -1.0, _D, "s on the odometry clock (header.stamp); negative = now + start_delay"),
+    ("start_delay", 1.0, _D, "s after now when start_time is negative"),
+    ("frame_id", "world", _S, "world frame of the poses"),
+    ("joint_name", "base_link", _S, "the single joint (the body)"),
+)
+
+
+class ReferenceNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("reference", **kwargs)
+        for name, default, ptype, text in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+        p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        from ..runtime import planned_trajectory
+        from ..systems import make_system
+        from . import convert
+
+        system = make_system(p["system"])
+        start = p["start_time"]
+        if start < 0:
+            start = self.get_clock().now().nanoseconds * 1e-9 + p["start_delay"]
+        traj = planned_trajectory(system, seed=p["seed"], file=p["file"], duration=p["duration"],
+                                  sample_rate=p["sample_rate"], start=start, frame_id=p["frame_id"])
+        self.msg = convert.reference_msg(traj, p["joint_name"])
+        self.pub = self.create_publisher(MultiDOFJointTrajectory, "reference", LATCHED)
+        self.pub.publish(self.msg)
+        self.get_logger().info(f"published {len(traj.times)} points over {traj.duration:.1f} s "
+                               f"({'file ' + p['file'] if p['file'] else 'Lissajous seed %d' % p['seed']}), "
+                               f"start {start:.3f} s")
+
+
+def main(args=None):
+    from eqtrack_ros.ros import enable_compile_cache
+
+    enable_compile_cache()
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ReferenceNode()
+        except Exception as exc:  # unknown system, bad/infeasible file: message + non-zero exit
+            print(f"reference: error: {exc}", file=sys.stderr)
+            return 2
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""`tracker`: a thin rclpy Node around runtime.TrackerCore (odom + reference -> command).
+
+    tracker --ros-args -p system:=quadrotor            # shipped full-reduction policy
+    tracker --ros-args --params-file config/quadrotor.yaml
+Topics (relative, so a namespace runs several vehicles): sub `odom`, `reference` (transient local);
+pub `cmd_wrench`, `cmd_rotor_thrusts` (quadrotor), `diagnostics`. Bad configuration exits with code 2
+and a message; every published command has passed TrackerCore's finite/limit checks.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from . import convert
+
+RELIABLE = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+BEST_EFFORT = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_S, _D, _B = ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL
+PARAMETERS = (
+    # name, default, type, description
+    ("system", "", _S, "robot: particle, astrobee or quadrotor (required)"),
+    ("variant", "", _S, "observation variant of the policy; empty = the system's full reduction"),
+    ("policy", "", _S, "policy file (.json/.npz); empty = the shipped policies/<system>/<variant>.json"),
+    ("controller", "policy", _S, "'policy' or an analytic baseline (particle: pd; astrobee/quadrotor: geometric)"),
+    ("stale_timeout", 0.5, _D, "s (steady clock) without good odometry before the failsafe command"),
+    ("log_bag", "", _S, "directory for an MCAP bag of this tracker's topics; empty = no bag"),
+    ("world_frame", "world", _S, "expected odom header.frame_id / reference frame; empty = any"),
+    ("body_frame", "base_link", _S, "expected odom child_frame_id, and the frame of cmd_wrench; empty = any"),
+    ("quaternion_tolerance", 0.05, _D, "reject odometry whose | |q| - 1 | exceeds this"),
+    ("diagnostics_period", 0.5, _D, "s between diagnostics messages (steady clock)"),
+    ("odom_best_effort", False, _B, "subscribe to odom with best-effort QoS (e.g. a sensor-data publisher)"),
+)
+
+
+class StartupError(RuntimeError):
+    """Bad configuration: the node prints the message and exits non-zero."""
+
+
+class TrackerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("tracker", **kwargs)
+        for name, default, ptype, text in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+        p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        if not p["system"]:
+            raise StartupError("parameter 'system' is required (particle, astrobee or quadrotor)")
+        if not p["stale_timeout"] > 0:
+            raise StartupError(f"parameter 'stale_timeout' must be > 0, got {p['stale_timeout']}")
+
+        from ..config import ConfigError
+        from ..runtime import RuntimeConfig, TrackerCore, make_tracker_controller
+
+        try:
+            system, controller = make_tracker_controller(p["system"], p["controller"], p["variant"], p["policy"])
+        except ConfigError as exc:
+            raise StartupError(str(exc)) from None
+        self.system = system
+        self.core = TrackerCore(system, controller, RuntimeConfig(
+            stale_timeout=p["stale_timeout"], world_frame=p["world_frame"], body_frame=p["body_frame"],
+            quaternion_tolerance=p["quaternion_tolerance"]))
+        self.body_frame = p["body_frame"] or "base_link"
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.latency_ms: list[float] = []
+
+        # reference first, odom last: a sim that waits for our odom subscription also finds the reference here
+        self.sub_ref = self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
+        self.pub_wrench = self.create_publisher(WrenchStamped, "cmd_wrench", RELIABLE)
+        self.pub_rotors = (self.create_publisher(Float64MultiArray, "cmd_rotor_thrusts", RELIABLE)
+                           if system.name == "quadrotor" else None)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", RELIABLE)
+        qos = BEST_EFFORT if p["odom_best_effort"] else RELIABLE
+        self.sub_odom = self.create_subscription(Odometry, "odom", self.on_odom, qos)
+        self.create_timer(system.dt, self.on_tick, clock=self.steady)
+        self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
+        self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s)")
+
+    def _now(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def _warn(self, kind):
+        if kind:
+            self.get_logger().warning(f"rejected input: {kind} (warned once; counted in diagnostics)")
+
+    def on_reference(self, msg):
+        ok, kind = self.core.set_reference(convert.reference_from_msg(msg))
+        self._warn(kind)
+        if ok:
+            self.get_logger().info(f"reference: {len(msg.points)} points, {self.core.trajectory.duration:.1f} s")
+
+    def on_odom(self, msg):
+        t0 = time.perf_counter()
+        cmd, kind = self.core.on_odometry(convert.odometry_from_msg(msg), self._now())
+        self._warn(kind)
+        if cmd is not None:
+            self.publish(cmd)
+            self.latency_ms.append((time.perf_counter() - t0) * 1e3)
+            if len(self.latency_ms) > 5000:
+                del self.latency_ms[:2500]
+
+    def on_tick(self):
+        cmd = self.core.tick(self._now(), stamp=None)
+        if cmd is not None:
+            ns = self.get_clock().now().nanoseconds
+            cmd = type(cmd)(ns * 1e-9, cmd.u, cmd.torque, cmd.force, cmd.mode, ns)
+            if self.core.counters.failsafe_commands == 1 or cmd.mode != getattr(self, "_last_mode", None):
+                self.get_logger().warning("odometry stale: publishing the failsafe command")
+            self.publish(cmd)
+        self._last_mode = self.core.mode
+
+    def publish(self, cmd):
+        assert self.core.within_limits(cmd.u), cmd  # TrackerCore guarantees it; never publish otherwise
+        if self.pub_rotors is not None:
+            self.pub_rotors.publish(convert.rotor_msg(cmd.u))
+        self.pub_wrench.publish(convert.wrench_msg(cmd, self.body_frame))
+
+    def publish_diagnostics(self):
+        status = self.core.status()
+        lat = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
+        status.update({"latency_ms.p50": f"{np.percentile(lat, 50):.3f}",
+                       "latency_ms.p99": f"{np.percentile(lat, 99):.3f}",
+                       "latency_ms.max": f"{lat.max():.3f}"})
+        failsafe = status["mode"] == "failsafe"
+        rejected = sum(v for k, v in status.items() if k.startswith("rejected."))
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if failsafe else (DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK),
+            name=f"{self.get_name()}: eqtrack tracker",
+            message=("failsafe: odometry stale" if failsafe else status["mode"])
+            + (f"; {rejected} inputs rejected" if rejected else ""),
+            hardware_id=self.system.name,
+            values=[KeyValue(key=k, value=str(v)) for k, v in status.items()])]
+        self.pub_diag.publish(msg)
+
+
+def main(args=None):
+    from eqtrack_ros.ros import enable_compile_cache
+
+    enable_compile_cache()
+    rclpy.init(args=args)
+    node = recorder = None
+    try:
+        try:
+            node = TrackerNode()
+        except StartupError as exc:
+            print(f"tracker: error: {exc}", file=sys.stderr)
+            return 2
+        log_bag = node.get_parameter("log_bag").value
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        if log_bag:
+            from .bag import Recorder, default_topics
+
+            recorder = Recorder(log_bag, default_topics(node.system.name), node_name="tracker_recorder")
+            executor.add_node(recorder)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if recorder is not None:
+            recorder.close()
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

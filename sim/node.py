@@ -1,0 +1,310 @@
+"""`sim`: the simulator node. Publishes `odom` at the control rate and `/clock`; applies commands.
+
+Lockstep (default): publish odometry for stamp k, wait for the command answering stamp k (cmd_wrench
+header stamp == odom stamp; for the quadrotor the cmd_rotor_thrusts sent with it, matched through the
+mixer), step, repeat — deterministic and as fast as the nodes allow (`real_time_factor` > 0 throttles).
+A missing answer is waited for `lockstep_timeout` s (wall), then the last command is held (warning).
+Realtime (`lockstep: false`): a wall timer at dt / real_time_factor applies the latest command (ZOH).
+Before the first step it waits (if `wait_for_reference`) for the reference, whose first point is the
+default initial pose, and for a subscriber on `odom` and a publisher of the command topic.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import numpy as np
+import rclpy
+import rclpy.executors
+import rclpy.task
+from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+RELIABLE = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+_S, _D, _B, _I = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL,
+                  ParameterType.PARAMETER_INTEGER)
+_DA = ParameterType.PARAMETER_DOUBLE_ARRAY
+PARAMETERS = (
+    ("system", "", _S, "robot: particle, astrobee or quadrotor (required)"),
+    ("lockstep", True, _B, "wait for the command answering each odometry stamp before stepping"),
+    ("lockstep_timeout", 2.0, _D, "s (wall) to wait for that command before holding the last one"),
+    ("real_time_factor", 0.0, _D, "sim s per wall s; 0 = as fast as possible (lockstep only)"),
+    ("duration", 0.0, _D, "s of sim time to fly, then exit; 0 = forever"),
+    ("wait_for_reference", True, _B, "start only once a reference arrived (its first point = initial pose)"),
+    ("start_delay", 0.5, _D, "s (wall) to wait after everything is connected, before the first step"),
+    ("initial_position", [0.0], _DA, "m, world; [0.0] (one value) = the reference's first point"),
+    ("initial_offset", [0.0, 0.0, 0.0], _DA, "m, added to the initial position"),
+    ("substep_factor", 4, _I, "integration sub-steps per profile sub-step (finer than training)"),
+    ("saturate", True, _B, "clip commands to the actuator limits (the vehicle's own saturation)"),
+    ("seed", 0, _I, "seed of the odometry noise and random disturbance"),
+    ("noise_position_std", 0.0, _D, "m"),
+    ("noise_velocity_std", 0.0, _D, "m/s (body)"),
+    ("noise_attitude_std", 0.0, _D, "rad (per axis)"),
+    ("noise_angular_std", 0.0, _D, "rad/s (body)"),
+    ("disturbance_force", [0.0, 0.0, 0.0], _DA, "N, constant world-frame force on the centre of mass"),
+    ("disturbance_std", 0.0, _D, "N, Gaussian world-frame force, redrawn every period"),
+    ("world_frame", "world", _S, "odom header.frame_id"),
+    ("body_frame", "base_link", _S, "odom child_frame_id"),
+    ("stats_file", "", _S, "write a JSON summary (steps, wall time, latency) here at exit"),
+)
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("sim", **kwargs)
+        for name, default, ptype, text in PARAMETERS:
+            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+        self.p = p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        from eqtrack_ros.systems import make_system
+
+        self.system = make_system(p["system"])  # ConfigError -> main prints it
+        self.dt_ns = int(round(self.system.dt * 1e9))
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.plant = None
+        self.k = 0
+        self.pending = None  # stamp ns awaiting its command (lockstep)
+        self.published_at = {}  # stamp ns -> wall time of publication
+        self.latency_ms: list[float] = []
+        self.timeouts = 0
+        self.started_wall = self.ready_since = None
+        self.reference_pose = None
+        self.wrench_answer = None  # (stamp, torque, force) for the pending stamp
+        self.rotor_buffer: list[np.ndarray] = []
+        self.done = False
+        self.finished = rclpy.task.Future()
+        self.warned = set()
+
+        self.pub_clock = self.create_publisher(ClockMsg, "/clock", RELIABLE)
+        self.pub_odom = self.create_publisher(Odometry, "odom", RELIABLE)
+        self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
+        self.create_subscription(WrenchStamped, "cmd_wrench", self.on_wrench, RELIABLE)
+        self.cmd_topic = "cmd_wrench"
+        if self.system.name == "quadrotor":
+            self.cmd_topic = "cmd_rotor_thrusts"
+            self.create_subscription(Float64MultiArray, "cmd_rotor_thrusts", self.on_rotors, RELIABLE)
+        rtf = p["real_time_factor"]
+        if p["lockstep"]:
+            period = 0.01
+        else:
+            if not rtf > 0:
+                raise ValueError("real_time_factor must be > 0 without lockstep")
+            period = self.system.dt / rtf
+        self.create_timer(period, self.on_timer, clock=self.steady)
+
+    # -- helpers -----------------------------------------------------------------------------------
+    def _wall(self) -> float:
+        return time.monotonic()
+
+    def _warn_once(self, kind, text):
+        if kind not in self.warned:
+            self.warned.add(kind)
+            self.get_logger().warning(text + " (warned once)")
+
+    def _ready(self) -> bool:
+        if self.p["wait_for_reference"] and self.reference_pose is None:
+            return False
+        return self.count_subscribers(self.pub_odom.topic_name) > 0 and self.count_publishers(
+            self.resolve_topic_name(self.cmd_topic)) > 0
+
+    def _start(self):
+        from eqtrack_sim.plant import Plant, initial_state
+
+        p = self.p
+        pos, quat = (self.reference_pose if self.reference_pose is not None
+                     else (np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
+        if len(p["initial_position"]) == 3:
+            pos = np.asarray(p["initial_position"], np.float64)
+        x0 = initial_state(self.system, pos, quat, p["initial_offset"])
+        self.plant = Plant(self.system, x0, substep_factor=p["substep_factor"], saturate=p["saturate"],
+                           seed=p["seed"], disturbance_force=p["disturbance_force"],
+                           disturbance_std=p["disturbance_std"], noise_position_std=p["noise_position_std"],
+                           noise_velocity_std=p["noise_velocity_std"], noise_attitude_std=p["noise_attitude_std"],
+                           noise_angular_std=p["noise_angular_std"])
+        self.started_wall = self._wall()
+        self.get_logger().info(f"{self.system.name}: starting at {np.round(pos, 3).tolist()} "
+                               f"({'lockstep' if p['lockstep'] else 'realtime'})")
+        self.publish_odom()
+
+    def publish_odom(self):
+        from eqtrack_ros.ros import convert
+
+        stamp = self.k * self.dt_ns
+        self.pub_clock.publish(convert.clock_msg(stamp))
+        pos, quat, w, v = self.plant.measurement()
+        self.pending = stamp
+        self.wrench_answer = None
+        now = self._wall()
+        self.published_at[stamp] = now
+        if len(self.published_at) > 200:
+            for s in sorted(self.published_at)[:100]:
+                del self.published_at[s]
+        self.pub_odom.publish(convert.odometry_msg(stamp, pos, quat, w, v, self.p["world_frame"],
+                                                  self.p["body_frame"]))
+
+    def advance(self):
+        """Step one period with the held command, then publish the next odometry (or finish)."""
+        self.plant.step()
+        self.k += 1
+        if not self.plant.finite():  # cannot happen with finite, saturated commands; never publish NaN
+            raise RuntimeError("simulated state became non-finite")
+        if self.p["duration"] > 0 and self.k * self.system.dt >= self.p["duration"] - 1e-9:
+            self.finish()
+            return
+        rtf = self.p["real_time_factor"]
+        if self.p["lockstep"] and rtf > 0 and self._wall() < self.started_wall + self.k * self.system.dt / rtf:
+            self.pending = None  # the timer publishes when due
+            return
+        self.publish_odom()
+
+    def finish(self):
+        self.done = True
+        self.pending = None
+        self.wall_s = self._wall() - self.started_wall
+        self.finished.set_result(True)
+        self.get_logger().info(f"done: {self.k} steps, {self.k * self.system.dt:.2f} s sim in {self.wall_s:.2f} s")
+
+    def stats(self) -> dict:
+        lat = np.asarray(self.latency_ms) if self.latency_ms else np.full(1, np.nan)
+        sim_s = self.k * self.system.dt
+        wall = getattr(self, "wall_s", (self._wall() - self.started_wall) if self.started_wall else 0.0)
+        return {"steps": self.k, "sim_s": sim_s, "wall_s": wall,
+                "real_time_factor": sim_s / wall if wall > 0 else None,
+                "lockstep_timeouts": self.timeouts,
+                "ignored_commands": self.plant.ignored if self.plant else 0,
+                "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
+                               "max": float(np.max(lat)), "count": len(self.latency_ms)}}
+
+    # -- callbacks ---------------------------------------------------------------------------------
+    def on_reference(self, msg):
+        if msg.points and msg.points[0].transforms:
+            tf = msg.points[0].transforms[0]
+            self.reference_pose = (np.array([tf.translation.x, tf.translation.y, tf.translation.z]),
+                                   np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w]))
+
+    def _latency(self, stamp):
+        t = self.published_at.pop(stamp, None)
+        if t is not None:
+            self.latency_ms.append((self._wall() - t) * 1e3)
+
+    def on_wrench(self, msg):
+        from eqtrack_ros.ros import convert
+        from eqtrack_ros.runtime import wrench_command
+
+        if self.plant is None or self.done:
+            return
+        stamp, torque, force = convert.wrench_from_msg(msg)
+        if self.system.name == "quadrotor":
+            if stamp == self.pending:
+                self.wrench_answer = (stamp, torque, force)
+                self._try_quadrotor()
+            return
+        self._latency(stamp)
+        u = wrench_command(self.system, torque, force)
+        if not self.p["lockstep"]:
+            self._apply(u)
+        elif stamp == self.pending:
+            if self._apply(u):
+                self.advance()
+
+    def on_rotors(self, msg):
+        if self.plant is None or self.done:
+            return
+        u = np.asarray(msg.data, np.float64)
+        if not self.p["lockstep"]:
+            self._apply(u)
+            return
+        self.rotor_buffer.append(u)
+        del self.rotor_buffer[:-10]
+        self._try_quadrotor()
+
+    def _try_quadrotor(self):
+        """Lockstep pairing: the rotor message whose mixed wrench equals the answering cmd_wrench."""
+        if self.wrench_answer is None:
+            return
+        stamp, torque, force = self.wrench_answer
+        mixer = np.asarray(self.system.mixer, np.float64)
+        target = np.concatenate([[force[2]], torque])
+        for i, u in enumerate(self.rotor_buffer):
+            if u.shape == (4,) and np.all(np.isfinite(u)) and np.allclose(mixer @ u, target, atol=1e-4, rtol=1e-4):
+                del self.rotor_buffer[: i + 1]
+                self._latency(stamp)
+                if self._apply(u):
+                    self.advance()
+                return
+
+    def _apply(self, u) -> bool:
+        ok = self.plant.command(u)
+        if not ok:
+            self._warn_once("non_finite", "ignored a non-finite command; holding the last good one")
+        return ok
+
+    def on_timer(self):
+        if self.done:
+            return
+        now = self._wall()
+        if self.plant is None:
+            if not self._ready():
+                self.ready_since = None
+            elif self.ready_since is None:
+                self.ready_since = now
+            elif now - self.ready_since >= self.p["start_delay"]:
+                self._start()
+            return
+        if not self.p["lockstep"]:
+            self.advance()
+            return
+        if self.pending is None:  # throttled: publish when due
+            if now >= self.started_wall + self.k * self.system.dt / self.p["real_time_factor"]:
+                self.publish_odom()
+            return
+        if now - self.published_at.get(self.pending, now) > self.p["lockstep_timeout"]:
+            self.timeouts += 1
+            self.get_logger().warning(f"no command for stamp {self.pending * 1e-9:.3f} s within "
+                                      f"{self.p['lockstep_timeout']} s; holding the last command")
+            self.published_at.pop(self.pending, None)
+            self.advance()
+
+
+def main(args=None):
+    from eqtrack_ros.ros import enable_compile_cache
+
+    enable_compile_cache()
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = SimNode()
+        except Exception as exc:  # bad configuration: unknown system, bad parameter
+            print(f"sim: error: {exc}", file=sys.stderr)
+            return 2
+        executor = rclpy.executors.SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.finished)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if node.p["stats_file"]:
+                with open(node.p["stats_file"], "w") as fh:
+                    json.dump(node.stats(), fh, indent=2)
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,102 @@
+"""The simulated vehicle without ROS: the training dynamics at a finer step, noise, disturbance, saturation.
+
+`Plant.step(u)` integrates one control period with the system's own `step` (the profile's integrator,
+run with `substep_factor` times more sub-steps; zero-order hold on u), after saturating u to the
+actuator limits and ignoring it if it is not finite (the last good command is held instead).
+A constant + random world-frame force F on the centre of mass is added exactly: translation in the world
+frame is linear in the applied forces and does not feed back into the rotation, so over one period with
+F held it adds r += F dt^2 / (2m) and V += F dt / m to the undisturbed solution (for every system).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from eqtrack_ros import lie
+from eqtrack_ros.runtime import failsafe_command, rest_state, state_odometry
+from eqtrack_ros.systems import PointMassState
+
+
+class Plant:
+    def __init__(self, system, x0, *, substep_factor: int = 4, saturate: bool = True, seed: int = 0,
+                 disturbance_force=(0.0, 0.0, 0.0), disturbance_std: float = 0.0,
+                 noise_position_std: float = 0.0, noise_velocity_std: float = 0.0,
+                 noise_attitude_std: float = 0.0, noise_angular_std: float = 0.0):
+        if substep_factor < 1:
+            raise ValueError(f"substep_factor must be >= 1, got {substep_factor}")
+        profile = dataclasses.replace(system.profile, substeps=system.profile.substeps * int(substep_factor))
+        self.system = system
+        self.fine = type(system)(profile)  # same dynamics code, finer integration step
+        self.dt = system.dt
+        self.mass = float(system.profile.physical.mass)
+        self.saturate = saturate
+        self.lower, self.upper = np.asarray(system.u_lower, np.float64), np.asarray(system.u_upper, np.float64)
+        self.rng = np.random.default_rng(seed)
+        self.force = np.asarray(disturbance_force, np.float64)
+        self.force_std = float(disturbance_std)
+        self.noise = (noise_position_std, noise_velocity_std, noise_attitude_std, noise_angular_std)
+        self.x = x0
+        self.u = failsafe_command(system)  # held until the first command arrives (hover / zero wrench)
+        self.ignored = 0
+        # one compiled call per period: step, odometry arrays and a finiteness flag
+        self._step = jax.jit(self._step_impl)
+        self._odom = jax.jit(lambda x: self._observe(x))
+        self._out = self._odom(x0)
+        self._step(x0, jnp.zeros(system.action_dim, jnp.float32), jnp.zeros(3, jnp.float32))  # compile now
+
+    def _observe(self, x):
+        leaves = jax.tree_util.tree_leaves(x)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(a)) for a in leaves]))
+        return jnp.concatenate(state_odometry(self.system, x)), finite
+
+    def _step_impl(self, x, u, F):
+        x1 = self.fine.step(x, u)
+        dt, m = self.dt, self.mass
+        if isinstance(x1, PointMassState):
+            x1 = PointMassState(r=x1.r + F * dt * dt / (2 * m), v=x1.v + F * dt / m)
+        else:
+            x1 = dataclasses.replace(x1, r=x1.r + F * dt * dt / (2 * m), v=x1.v + x1.R.T @ (F * dt / m))
+        return x1, self._observe(x1)
+
+    def command(self, u) -> bool:
+        """Adopt a command (held until the next one); False (and ignored) if it is not finite."""
+        u = np.asarray(u, np.float64)
+        if u.shape != (self.system.action_dim,) or not np.all(np.isfinite(u)):
+            self.ignored += 1
+            return False
+        self.u = np.clip(u, self.lower, self.upper) if self.saturate else u
+        return True
+
+    def step(self):
+        """Advance one control period with the held command."""
+        u = self.u
+        F = self.force + (self.force_std * self.rng.standard_normal(3) if self.force_std else 0.0)
+        self.x, self._out = self._step(self.x, np.asarray(u, np.float32), np.asarray(F, np.float32))
+
+    def measurement(self):
+        """(position, quaternion xyzw, body angular, body linear) with the configured odometry noise."""
+        y = np.asarray(self._out[0], np.float64)
+        p, q, w, v = y[0:3], y[3:7], y[7:10], y[10:13]
+        sp, sv, sa, sw = self.noise
+        if sp:
+            p = p + sp * self.rng.standard_normal(3)
+        if sv:
+            v = v + sv * self.rng.standard_normal(3)
+        if sw and self.system.name != "particle":
+            w = w + sw * self.rng.standard_normal(3)
+        if sa and self.system.name != "particle":
+            R = np.asarray(lie.quat_to_rotation(q)) @ np.asarray(lie.so3_exp(sa * self.rng.standard_normal(3)))
+            q = np.asarray(lie.rotation_to_quat(R), np.float64)
+        return p, q, w, v
+
+    def finite(self) -> bool:
+        return bool(self._out[1])
+
+
+def initial_state(system, position, orientation, offset=(0.0, 0.0, 0.0)):
+    """At rest at a pose (+ position offset); with gravity, level at the pose's heading."""
+    return rest_state(system, np.asarray(position, np.float64) + np.asarray(offset, np.float64), orientation)
