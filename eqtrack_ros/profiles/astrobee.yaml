@@ -40,7 +40,7 @@ termination:
   max_position_error: 3.0
   max_velocity_error: 2.0
   max_angular_speed: 3.0
-  penalty: 50.0
+  penalty: 200.0
   episode_steps: 400           # 20 s
 reference:
   position_amplitude: [1.0, 1.0, 1.0]

@@ -31,7 +31,7 @@ termination:
   max_position_error: 10.0     # m
   max_velocity_error: 5.0      # m/s
   max_angular_speed: 0.0       # unused for the particle
-  penalty: 50.0
+  penalty: 400.0
   episode_steps: 400           # 20 s
 reference:
   position_amplitude: [5.0, 5.0, 5.0]   # m

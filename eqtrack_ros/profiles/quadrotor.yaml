@@ -45,7 +45,7 @@ termination:
   max_position_error: 4.0
   max_velocity_error: 10.0
   max_angular_speed: 15.0
-  penalty: 50.0
+  penalty: 200.0
   episode_steps: 500           # 10 s
 reference:
   position_amplitude: [2.0, 2.0, 1.0]

@@ -1,0 +1,407 @@
+"""PPO for the tracking MDP, PureJaxRL style: the whole training loop is one jitted program.
+
+`make_train(config, env)` returns `train(key)`; inside it nested `lax.scan`s run env steps, GAE,
+epochs and minibatches, and `jax.jit(jax.vmap(train))(keys)` trains several seeds at once.
+`train_seeds` does the same in chunks of updates (for a progress bar and checkpoints; chunking
+does not change the result) and shards the seed axis over devices with `jax.sharding` when more
+than one is present.
+
+Details that matter for short budgets (all identical for every variant of a system):
+  * observations normalised by running mean/variance statistics, exported with the policy;
+  * rewards multiplied by a constant `reward_scale`;
+  * truncation (episode time limit) bootstraps from V(obs_final) instead of treating it as terminal;
+  * separate actor/critic MLPs, Gaussian with state-independent log-std, Adam + global-norm
+    clipping + linearly decaying learning rate, advantage normalisation per minibatch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import config as cfg
+from .policy import mlp, normalise_obs
+
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters for one system (configs/<system>.yaml), shared by all its variants."""
+
+    total_steps: int  # env steps per seed (overridden by `eqtrack train --steps`)
+    num_envs: int  # parallel environments per seed
+    num_steps: int  # rollout length per update (env steps per env)
+    update_epochs: int
+    num_minibatches: int
+    gamma: float
+    gae_lambda: float
+    clip_eps: float
+    ent_coef: float
+    vf_coef: float
+    max_grad_norm: float
+    lr: float
+    lr_final_fraction: float  # lr decays linearly to lr * this over the run
+    adam_eps: float
+    actor_hidden: tuple[int, ...]
+    critic_hidden: tuple[int, ...]
+    activation: str  # tanh | relu
+    init_log_std: float
+    obs_clip: float  # normalised observations are clipped to ±obs_clip
+    reward_scale: float  # rewards are multiplied by this before GAE (returns are logged unscaled)
+    return_threshold: float  # mean episode return that counts as "learned" (steps-to-threshold, Fig. 1)
+    normalize_observations: bool = True
+    bootstrap_truncation: bool = True
+    clip_value: bool = False  # PPO value clipping: with O(10-100) returns it stalls the critic
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.num_steps
+
+    def num_updates(self, total_steps: int | None = None) -> int:
+        return max(1, (total_steps or self.total_steps) // self.batch_size)
+
+
+def load_config(system_name: str | None = None, path: str | Path | None = None) -> PPOConfig:
+    """The shipped configs/<system>.yaml, or a user YAML of the same (strict) schema."""
+    if path is None:
+        path = CONFIG_DIR / f"{system_name}.yaml"
+        if not path.is_file():
+            raise cfg.ConfigError(f"no PPO config for system '{system_name}' ({path})")
+    c = cfg.load(PPOConfig, path)
+    validate_config(c, str(path))
+    return c
+
+
+def validate_config(c: PPOConfig, where: str = "config") -> None:
+    if c.activation not in ("tanh", "relu"):
+        raise cfg.ConfigError(f"{where}: activation must be tanh or relu, got '{c.activation}'")
+    if c.batch_size % c.num_minibatches:
+        raise cfg.ConfigError(f"{where}: num_envs * num_steps ({c.batch_size}) must divide into {c.num_minibatches} minibatches")
+    for name in ("num_envs", "num_steps", "update_epochs", "num_minibatches", "total_steps"):
+        if getattr(c, name) < 1:
+            raise cfg.ConfigError(f"{where}: {name} must be >= 1")
+
+
+# --- networks ---------------------------------------------------------------------------------
+
+
+def _init_mlp(key, sizes, out_scale):
+    """Orthogonal init (gain √2 hidden, `out_scale` output), zero biases (PureJaxRL)."""
+    layers = []
+    keys = jax.random.split(key, len(sizes) - 1)
+    for i, k in enumerate(keys):
+        gain = out_scale if i == len(sizes) - 2 else np.sqrt(2.0)
+        w = jax.nn.initializers.orthogonal(gain)(k, (sizes[i], sizes[i + 1]), jnp.float32)
+        layers.append((w, jnp.zeros((sizes[i + 1],), jnp.float32)))
+    return layers
+
+
+def init_params(key, c: PPOConfig, obs_size: int, action_size: int):
+    ka, kc = jax.random.split(key)
+    return {
+        "actor": _init_mlp(ka, [obs_size, *c.actor_hidden, action_size], 0.01),
+        "log_std": jnp.full((action_size,), c.init_log_std, jnp.float32),
+        "critic": _init_mlp(kc, [obs_size, *c.critic_hidden, 1], 1.0),
+    }
+
+
+# --- observation normalisation ------------------------------------------------------------------
+
+
+class ObsNorm(NamedTuple):
+    count: jax.Array
+    mean: jax.Array
+    var: jax.Array
+
+
+def obs_norm_init(n: int) -> ObsNorm:
+    return ObsNorm(jnp.float32(1e-4), jnp.zeros((n,), jnp.float32), jnp.ones((n,), jnp.float32))
+
+
+def obs_norm_update(s: ObsNorm, batch) -> ObsNorm:
+    """Parallel (Chan et al.) update of running mean/variance with a batch of observations."""
+    batch = batch.reshape(-1, batch.shape[-1])
+    b_mean, b_var, b_n = batch.mean(0), batch.var(0), jnp.float32(batch.shape[0])
+    delta = b_mean - s.mean
+    tot = s.count + b_n
+    mean = s.mean + delta * b_n / tot
+    m2 = s.var * s.count + b_var * b_n + delta**2 * s.count * b_n / tot
+    return ObsNorm(tot, mean, m2 / tot)
+
+
+# --- GAE ------------------------------------------------------------------------------------------
+
+
+def gae(rewards, values, next_values, dones, gamma: float, lam: float):
+    """Generalised advantage estimation over time axis 0.
+
+    rewards[t], dones[t] (episode ended at t: no bootstrap across it), values[t] = V(s_t),
+    next_values[t] = V(s_{t+1}) (the last one from the bootstrap state). Returns (advantages, targets).
+    """
+
+    def body(adv_next, x):
+        r, v, nv, d = x
+        delta = r + gamma * nv * (1.0 - d) - v
+        adv = delta + gamma * lam * (1.0 - d) * adv_next
+        return adv, adv
+
+    _, adv = jax.lax.scan(body, jnp.zeros_like(values[0]), (rewards, values, next_values, dones), reverse=True)
+    return adv, adv + values
+
+
+# --- the training program -------------------------------------------------------------------------
+
+
+class RunnerState(NamedTuple):
+    params: Any
+    opt_state: Any
+    obs_norm: ObsNorm
+    env_state: Any
+    obs: jax.Array
+    ep_return: jax.Array  # running unscaled return of each env's current episode
+    ep_length: jax.Array
+    key: jax.Array
+    update: jax.Array  # number of updates done
+
+
+@dataclass(frozen=True)
+class Trainer:
+    """The pieces of one seed's training run; `train_seeds` jits and vmaps them."""
+
+    config: PPOConfig
+    env: Any
+    num_updates: int
+    init: Callable  # key -> RunnerState
+    update: Callable  # RunnerState -> (RunnerState, metrics)
+
+    def scan_updates(self, rs: RunnerState, n: int):
+        return jax.lax.scan(lambda r, _: self.update(r), rs, None, length=n)
+
+
+def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
+    validate_config(c)
+    num_updates = c.num_updates(total_steps)
+    obs_size, act_size = env.obs_size, env.action_size
+    minibatch = c.batch_size // c.num_minibatches
+    schedule = optax.linear_schedule(
+        c.lr, c.lr * c.lr_final_fraction, num_updates * c.update_epochs * c.num_minibatches
+    )
+    tx = optax.chain(optax.clip_by_global_norm(c.max_grad_norm), optax.adam(schedule, eps=c.adam_eps))
+    v_reset = jax.vmap(env.reset)
+    v_step = jax.vmap(env.step)
+
+    def norm(on: ObsNorm, obs):
+        if not c.normalize_observations:
+            return obs
+        return normalise_obs(jnp, obs, on.mean, on.var, c.obs_clip)
+
+    def actor(params, x):
+        return mlp(jnp, params["actor"], x, c.activation)
+
+    def critic(params, x):
+        return mlp(jnp, params["critic"], x, c.activation)[..., 0]
+
+    def log_prob(mu, log_std, a):
+        return jnp.sum(-0.5 * ((a - mu) / jnp.exp(log_std)) ** 2 - log_std - 0.5 * jnp.log(2 * jnp.pi), -1)
+
+    def init(key) -> RunnerState:
+        k_params, k_env, k_run = jax.random.split(key, 3)
+        params = init_params(k_params, c, obs_size, act_size)
+        obs, env_state = v_reset(jax.random.split(k_env, c.num_envs))
+        on = obs_norm_update(obs_norm_init(obs_size), obs) if c.normalize_observations else obs_norm_init(obs_size)
+        z = jnp.zeros((c.num_envs,), jnp.float32)
+        return RunnerState(params, tx.init(params), on, env_state, obs, z, z, k_run, jnp.int32(0))
+
+    def env_step(carry, key):
+        rs, stats = carry
+        k_act, k_env = jax.random.split(key)
+        raw_obs = rs.obs
+        x = norm(rs.obs_norm, raw_obs)
+        mu = actor(rs.params, x)
+        value = critic(rs.params, x)
+        a = mu + jnp.exp(rs.params["log_std"]) * jax.random.normal(k_act, mu.shape)
+        lp = log_prob(mu, rs.params["log_std"], a)
+        obs, env_state, r, done, info = v_step(jax.random.split(k_env, c.num_envs), rs.env_state, a)
+        r_train = r * c.reward_scale
+        if c.bootstrap_truncation:
+            # A time-limit end is not terminal: fold γ V(s_final) into the reward, then cut the trace.
+            v_final = critic(rs.params, norm(rs.obs_norm, info["obs_final"]))
+            r_train = r_train + c.gamma * v_final * info["truncated"].astype(jnp.float32)
+        ep_ret = rs.ep_return + r
+        ep_len = rs.ep_length + 1
+        d = done.astype(jnp.float32)
+        stats = (stats[0] + jnp.sum(ep_ret * d), stats[1] + jnp.sum(ep_len * d), stats[2] + jnp.sum(d))
+        rs = rs._replace(
+            env_state=env_state, obs=obs, ep_return=ep_ret * (1 - d), ep_length=ep_len * (1 - d)
+        )
+        return (rs, stats), (raw_obs, a, lp, value, r_train, d)
+
+    def loss_fn(params, batch):
+        x, a, old_lp, old_v, adv, target = batch
+        mu = actor(params, x)
+        lp = log_prob(mu, params["log_std"], a)
+        ratio = jnp.exp(lp - old_lp)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - c.clip_eps, 1 + c.clip_eps) * adv).mean()
+        v = critic(params, x)
+        vf = 0.5 * ((v - target) ** 2).mean()
+        if c.clip_value:
+            v_clipped = old_v + jnp.clip(v - old_v, -c.clip_eps, c.clip_eps)
+            vf = 0.5 * jnp.maximum((v - target) ** 2, (v_clipped - target) ** 2).mean()
+        entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
+        return pg + c.vf_coef * vf - c.ent_coef * entropy, (pg, vf)
+
+    grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
+
+    def update(rs: RunnerState):
+        key, k_roll, k_epochs = jax.random.split(rs.key, 3)
+        rs = rs._replace(key=key)
+        zero = jnp.float32(0.0)
+        (rs, stats), traj = jax.lax.scan(env_step, (rs, (zero, zero, zero)), jax.random.split(k_roll, c.num_steps))
+        raw_obs, a, lp, value, r, d = traj
+        x = norm(rs.obs_norm, raw_obs)
+        last_v = critic(rs.params, norm(rs.obs_norm, rs.obs))
+        next_v = jnp.concatenate([value[1:], last_v[None]], 0)
+        adv, target = gae(r, value, next_v, d, c.gamma, c.gae_lambda)
+        data = jax.tree_util.tree_map(lambda z: z.reshape((c.batch_size,) + z.shape[2:]), (x, a, lp, value, adv, target))
+
+        def epoch(carry, k):
+            params, opt_state = carry
+            perm = jax.random.permutation(k, c.batch_size)
+            shuffled = jax.tree_util.tree_map(
+                lambda z: z[perm].reshape((c.num_minibatches, minibatch) + z.shape[1:]), data
+            )
+
+            def minibatch_step(carry, mb):
+                params, opt_state = carry
+                (loss, (pg, vf)), grads = grad_fn(params, mb)
+                updates, opt_state = tx.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), (pg, vf)
+
+            return jax.lax.scan(minibatch_step, (params, opt_state), shuffled)
+
+        (params, opt_state), (pg, vf) = jax.lax.scan(
+            epoch, (rs.params, rs.opt_state), jax.random.split(k_epochs, c.update_epochs)
+        )
+        # Statistics move after the update, so the update saw the normalisation the rollout used.
+        on = obs_norm_update(rs.obs_norm, raw_obs) if c.normalize_observations else rs.obs_norm
+        rs = rs._replace(params=params, opt_state=opt_state, obs_norm=on, update=rs.update + 1)
+        n = jnp.maximum(stats[2], 1.0)
+        nan = jnp.float32(jnp.nan)
+        metrics = {
+            "episode_return": jnp.where(stats[2] > 0, stats[0] / n, nan),
+            "episode_length": jnp.where(stats[2] > 0, stats[1] / n, nan),
+            "episodes": stats[2],
+            "step_reward": r.mean() / c.reward_scale,
+            "policy_loss": pg.mean(),
+            "value_loss": vf.mean(),
+            "log_std": params["log_std"].mean(),
+        }
+        return rs, metrics
+
+    return Trainer(config=c, env=env, num_updates=num_updates, init=init, update=update)
+
+
+def make_train(c: PPOConfig, env, total_steps: int | None = None):
+    """PureJaxRL interface: train(key) -> {"runner_state", "metrics"} for one seed; vmap it for many."""
+    t = make_trainer(c, env, total_steps)
+
+    def train(key):
+        rs = t.init(key)
+        rs, metrics = t.scan_updates(rs, t.num_updates)
+        return {"runner_state": rs, "metrics": metrics}
+
+    return train
+
+
+# --- several seeds, several devices -----------------------------------------------------------------
+
+
+def seed_sharding(num_seeds: int):
+    """NamedSharding of the leading (seed) axis over all devices, or None with one device / no fit."""
+    devices = jax.devices()
+    if len(devices) < 2 or num_seeds % len(devices):
+        return None
+    mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
+    return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
+
+
+def seed_keys(seeds) -> jax.Array:
+    return jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
+
+
+class SeedRunner:
+    """Jitted, vmapped (and, with >1 device, seed-sharded) init and chunk-of-updates programs."""
+
+    def __init__(self, trainer: Trainer, num_seeds: int):
+        self.trainer = trainer
+        self.sharding = seed_sharding(num_seeds)
+        self._init = jax.jit(jax.vmap(trainer.init))
+        self._chunks: dict[int, Callable] = {}
+
+    def _shard(self, tree):
+        if self.sharding is None:
+            return tree
+        return jax.device_put(tree, self.sharding)
+
+    def init(self, keys) -> RunnerState:
+        return self._init(self._shard(keys))
+
+    def run(self, rs: RunnerState, n: int):
+        if n not in self._chunks:
+            self._chunks[n] = jax.jit(jax.vmap(lambda r: self.trainer.scan_updates(r, n)), donate_argnums=0)
+        return self._chunks[n](self._shard(rs))
+
+
+def train_seeds(c: PPOConfig, env, seeds, total_steps: int | None = None, chunk_updates: int | None = None,
+                callback: Callable | None = None, state: RunnerState | None = None, start_update: int = 0):
+    """Train len(seeds) seeds; returns (final RunnerState, metrics dict of arrays [seed, update]).
+
+    Runs `chunk_updates` updates per compiled call (fixed boundaries from update 0, so a resumed run
+    sees the same programs); `callback(done_updates, rs, chunk_metrics)` after each chunk may save a
+    checkpoint or draw progress.
+    """
+    trainer = make_trainer(c, env, total_steps)
+    runner = SeedRunner(trainer, len(seeds))
+    rs = runner.init(seed_keys(seeds)) if state is None else runner._shard(state)
+    chunk = chunk_updates or trainer.num_updates
+    done = start_update
+    collected = []
+    while done < trainer.num_updates:
+        n = min(chunk - done % chunk, trainer.num_updates - done)
+        rs, m = runner.run(rs, n)
+        m = jax.tree_util.tree_map(np.asarray, m)
+        collected.append(m)
+        done += n
+        if callback is not None:
+            callback(done, rs, m)
+    metrics = {k: np.concatenate([m[k] for m in collected], axis=1) for k in collected[0]} if collected else {}
+    return rs, metrics
+
+
+def env_steps_axis(c: PPOConfig, num_updates: int) -> np.ndarray:
+    """Env steps per seed after each update."""
+    return (np.arange(1, num_updates + 1) * c.batch_size).astype(np.int64)
+
+
+def actor_of(rs: RunnerState, i: int):
+    """(layers, log_std, obs_mean, obs_var) of seed i as numpy arrays, ready for policy.save_policy."""
+    pick = lambda z: np.asarray(z[i])  # noqa: E731
+    layers = [(pick(w), pick(b)) for w, b in rs.params["actor"]]
+    return layers, pick(rs.params["log_std"]), pick(rs.obs_norm.mean), pick(rs.obs_norm.var)
+
+
+def config_dict(c: PPOConfig) -> dict:
+    return cfg.to_dict(c)
+
+
+def replace(c: PPOConfig, **kw) -> PPOConfig:
+    return dataclasses.replace(c, **kw)
