@@ -43,11 +43,22 @@ def reward(system: System, s: TrackingState, u):
     return -system.tracking_cost(s.x, s.x_d) - system.effort_cost(u, s.u_d)
 
 
+def _noise_size(system: System) -> int:
+    return system.reference_noise_size + system.perturb_noise_size + system.action_dim
+
+
+def initial_state_from_noise(system: System, z) -> TrackingState:
+    """s_0 from one standard-normal vector (see System: one PRNG call per reset)."""
+    a = system.reference_noise_size
+    b = a + system.perturb_noise_size
+    x_d = system.reference_from_noise(z[:a])
+    x = system.perturb_from_noise(z[a:b], x_d)
+    return TrackingState(x=x, x_d=x_d, u_d=system.rho_from_noise(z[b:]), t=jnp.int32(0))
+
+
 def initial_state(system: System, key) -> TrackingState:
     """s_0: x_d from the profile's reference distribution, x offset from it, u_d ~ ρ."""
-    k1, k2, k3 = jax.random.split(key, 3)
-    x_d = system.sample_reference_state(k1)
-    return TrackingState(x=system.perturb(k2, x_d), x_d=x_d, u_d=system.sample_rho(k3), t=jnp.int32(0))
+    return initial_state_from_noise(system, jax.random.normal(key, (_noise_size(system),)))
 
 
 class TrackingEnv:
@@ -85,16 +96,17 @@ class TrackingEnv:
         return self.observe(s), s
 
     def step(self, key, s: TrackingState, action):
-        k_rho, k_reset = jax.random.split(key)
+        m = self.system.action_dim
+        z = jax.random.normal(key, (m + _noise_size(self.system),))  # u_d+ and a fresh s_0 in one draw
         u = self.command(s, action)
         r = reward(self.system, s, u)
-        s_next = transition(self.system, s, u, self.system.sample_rho(k_rho))
+        s_next = transition(self.system, s, u, self.system.rho_from_noise(z[:m]))
         terminated = self.system.terminated(s_next.x, s_next.x_d)
         truncated = (s_next.t >= self.episode_steps) & ~terminated
         penalty = self.system.profile.termination.penalty
         r = r - penalty * terminated.astype(r.dtype)
         done = terminated | truncated
-        s_reset = initial_state(self.system, k_reset)
+        s_reset = initial_state_from_noise(self.system, z[m:])
         s_out = jax.tree_util.tree_map(lambda a, b: jnp.where(done, a, b), s_reset, s_next)
         info = {"terminated": terminated, "truncated": truncated, "obs_final": self.observe(s_next)}
         return self.observe(s_out), s_out, r, done, info

@@ -109,11 +109,27 @@ class System:
     def to_normalised(self, u):
         return (u - self.action_center) / self.action_scale
 
-    def sample_rho(self, key):
-        """u_d ~ ρ: Gaussian per channel (profile.rho), clipped so every reference action is feasible."""
+    def rho_from_noise(self, z):
+        """u_d ~ ρ from z ~ N(0, I_m): Gaussian per channel (profile.rho), clipped so it is feasible."""
         rho = self.profile.rho
-        u = as_array(rho.mean) + as_array(rho.std) * jax.random.normal(key, (self.action_dim,))
-        return self.clip(u)
+        return self.clip(as_array(rho.mean) + as_array(rho.std) * z)
+
+    def sample_rho(self, key):
+        """u_d ~ ρ."""
+        return self.rho_from_noise(jax.random.normal(key, (self.action_dim,)))
+
+    # Sampling is written as a function of one standard-normal vector, so a reset costs a single
+    # PRNG call (key splitting dominates the step time of cheap systems otherwise).
+    reference_noise_size: ClassVar[int] = 0
+    perturb_noise_size: ClassVar[int] = 0
+
+    def sample_reference_state(self, key):
+        """x_d(0) from the profile's reference distribution."""
+        return self.reference_from_noise(jax.random.normal(key, (self.reference_noise_size,)))
+
+    def perturb(self, key, x_d):
+        """Actual initial state around x_d (profile.initial offsets)."""
+        return self.perturb_from_noise(jax.random.normal(key, (self.perturb_noise_size,)), x_d)
 
     def effort_cost(self, u, u_d):
         """J_U(u, u_d) = c_u |(u - u_d) / scale|: the paper's effort cost in normalised actuator units."""
@@ -133,10 +149,10 @@ class System:
     def tracking_cost(self, x, x_d):  # pragma: no cover - interface
         raise NotImplementedError
 
-    def sample_reference_state(self, key):  # pragma: no cover - interface
+    def reference_from_noise(self, z):  # pragma: no cover - interface
         raise NotImplementedError
 
-    def perturb(self, key, x_d):  # pragma: no cover - interface
+    def perturb_from_noise(self, z, x_d):  # pragma: no cover - interface
         raise NotImplementedError
 
     def terminated(self, x, x_d):  # pragma: no cover - interface
@@ -144,6 +160,11 @@ class System:
 
     def flatten(self, x):  # pragma: no cover - interface
         raise NotImplementedError
+
+
+def uniform_from_normal(z, half_width):
+    """Map z ~ N(0, 1) to U(-w, w) through the normal CDF."""
+    return half_width * (2.0 * jax.scipy.special.ndtr(z) - 1.0)
 
 
 def alpha(y, c_r, a_r):

@@ -8,7 +8,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from .base import ActionMap, Limits, ReferenceRanges, Rho, System, Termination, alpha, as_array
+from .base import ActionMap, Limits, ReferenceRanges, Rho, System, Termination, alpha, as_array, uniform_from_normal
 
 
 @jax.tree_util.register_dataclass
@@ -91,22 +91,21 @@ class Particle(System):
         c = self.profile.costs
         return alpha(x.r - x_d.r, c.c_r, c.a_r) + c.c_v * jnp.linalg.norm(x.v - x_d.v)
 
-    def sample_reference_state(self, key) -> PointMassState:
-        k1, k2 = jax.random.split(key)
+    reference_noise_size: ClassVar[int] = 6
+    perturb_noise_size: ClassVar[int] = 6
+
+    def reference_from_noise(self, z) -> PointMassState:
+        """r_d ~ U(box), v_d ~ U(box) (profile.initial)."""
         ini = self.profile.initial
-        wr, wv = as_array(ini.reference_position), as_array(ini.reference_velocity)
         return PointMassState(
-            r=jax.random.uniform(k1, (3,), minval=-wr, maxval=wr),
-            v=jax.random.uniform(k2, (3,), minval=-wv, maxval=wv),
+            r=uniform_from_normal(z[:3], as_array(ini.reference_position)),
+            v=uniform_from_normal(z[3:6], as_array(ini.reference_velocity)),
         )
 
-    def perturb(self, key, x_d: PointMassState) -> PointMassState:
-        k1, k2 = jax.random.split(key)
+    def perturb_from_noise(self, z, x_d: PointMassState) -> PointMassState:
+        """r = r_d + N(0, σ_r^2), v = v_d + N(0, σ_v^2)."""
         ini = self.profile.initial
-        return PointMassState(
-            r=x_d.r + ini.position_offset_std * jax.random.normal(k1, (3,)),
-            v=x_d.v + ini.velocity_offset_std * jax.random.normal(k2, (3,)),
-        )
+        return PointMassState(r=x_d.r + ini.position_offset_std * z[:3], v=x_d.v + ini.velocity_offset_std * z[3:6])
 
     def terminated(self, x: PointMassState, x_d: PointMassState):
         """Depends only on r - r_d and v - v_d, so it is invariant under every particle variant's group."""

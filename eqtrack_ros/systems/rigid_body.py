@@ -10,12 +10,13 @@ commutes with the integrator below exactly.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 
 from .. import lie
-from .base import System, alpha, as_array
+from .base import System, alpha, as_array, uniform_from_normal
 
 E3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.float32)
 
@@ -144,30 +145,32 @@ class RigidBody(System):
         rot = lie.so3_angle(x.R.T @ x_d.R)
         return alpha(x.r - x_d.r, c.c_r, c.a_r) + c.c_R * rot + c.c_xi * jnp.linalg.norm(x.xi - x_d.xi)
 
-    def sample_reference_state(self, key) -> RigidBodyState:
+    reference_noise_size: ClassVar[int] = 14
+    perturb_noise_size: ClassVar[int] = 12
+
+    def reference_from_noise(self, z) -> RigidBodyState:
+        """r_d ~ U(box); R_d uniform on SO(3) or yaw-uniform with Gaussian tilt; twist ~ U(box)."""
         ini = self.profile.initial
-        k = jax.random.split(key, 6)
-        wr = as_array(ini.reference_position)
-        r = jax.random.uniform(k[0], (3,), minval=-wr, maxval=wr)
+        r = uniform_from_normal(z[0:3], as_array(ini.reference_position))
         if ini.full_rotation:
-            R = random_rotation(k[1])
+            q = z[3:7]  # a normalised Gaussian 4-vector is a uniform unit quaternion
+            R = lie.quat_to_rotation(q / jnp.linalg.norm(q))
         else:
-            yaw = jax.random.uniform(k[1], (), minval=-ini.yaw_range, maxval=ini.yaw_range)
-            tilt = ini.tilt_std * jax.random.normal(k[2], (3,)) * jnp.array([1.0, 1.0, 0.0])
+            yaw = uniform_from_normal(z[3], ini.yaw_range)
+            tilt = ini.tilt_std * jnp.stack([z[4], z[5], 0.0 * z[6]])
             R = lie.rotz(yaw) @ lie.so3_exp(tilt)
-        W, V = ini.reference_angular_velocity, ini.reference_velocity
-        w = jax.random.uniform(k[3], (3,), minval=-W, maxval=W)
-        v = jax.random.uniform(k[4], (3,), minval=-V, maxval=V)
+        w = uniform_from_normal(z[7:10], ini.reference_angular_velocity)
+        v = uniform_from_normal(z[10:13], ini.reference_velocity)
         return RigidBodyState(R=R, r=r, w=w, v=v)
 
-    def perturb(self, key, x_d: RigidBodyState) -> RigidBodyState:
+    def perturb_from_noise(self, z, x_d: RigidBodyState) -> RigidBodyState:
+        """R = R_d exp(N(0, σ_R^2 I)), r, ω, v offset by Gaussians (profile.initial)."""
         ini = self.profile.initial
-        k = jax.random.split(key, 4)
         return RigidBodyState(
-            R=x_d.R @ lie.so3_exp(ini.attitude_offset_std * jax.random.normal(k[0], (3,))),
-            r=x_d.r + ini.position_offset_std * jax.random.normal(k[1], (3,)),
-            w=x_d.w + ini.angular_velocity_offset_std * jax.random.normal(k[2], (3,)),
-            v=x_d.v + ini.velocity_offset_std * jax.random.normal(k[3], (3,)),
+            R=x_d.R @ lie.so3_exp(ini.attitude_offset_std * z[0:3]),
+            r=x_d.r + ini.position_offset_std * z[3:6],
+            w=x_d.w + ini.angular_velocity_offset_std * z[6:9],
+            v=x_d.v + ini.velocity_offset_std * z[9:12],
         )
 
     def terminated(self, x: RigidBodyState, x_d: RigidBodyState):
