@@ -220,8 +220,8 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
         now = time.time()
         sps = (done - t_last[1]) * c.batch_size * len(seeds) / max(now - t_last[0], 1e-9)
         t_last[:] = [now, done]
-        with np.errstate(all="ignore"):
-            ret = float(np.nanmean(m["episode_return"][:, -max(1, m["episode_return"].shape[1] // 4):]))
+        tail = m["episode_return"][:, -max(1, m["episode_return"].shape[1] // 4):]
+        ret = float(np.mean(tail[np.isfinite(tail)])) if np.isfinite(tail).any() else float("nan")
         bar.update(done - bar.n)
         bar.set_postfix_str(f"env steps {done * c.batch_size:.3g}/seed, {sps:,.0f} steps/s, return {ret:.1f}")
         merged = {k: np.concatenate([p[k] for p in parts], axis=1) for k in parts[0]}

@@ -1,0 +1,183 @@
+"""PPO: GAE by hand, an easy task solved, the particle return rising, resume == uninterrupted, 2 devices == 1."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqtrack_ros import config as cfg
+from eqtrack_ros import ppo
+from eqtrack_ros.cli import main as eqtrack
+from eqtrack_ros.tracking import TrackingEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_config(**kw) -> ppo.PPOConfig:
+    base = ppo.load_config("particle")
+    small = dict(num_envs=16, num_steps=8, update_epochs=2, num_minibatches=2, actor_hidden=(16,),
+                 critic_hidden=(16,), total_steps=16 * 8 * 4)
+    small.update(kw)
+    return ppo.replace(base, **small)
+
+
+def test_gae_matches_hand_computation():
+    # gamma 0.9, lambda 0.8; the episode ends at t = 1 (no bootstrap across it).
+    r = jnp.array([1.0, 2.0, 3.0])
+    v = jnp.array([0.5, 1.0, 1.5])
+    nv = jnp.array([1.0, 1.5, 2.0])
+    d = jnp.array([0.0, 1.0, 0.0])
+    adv, target = ppo.gae(r, v, nv, d, 0.9, 0.8)
+    # t=2: 3 + .9*2 - 1.5 = 3.3;  t=1: 2 - 1 = 1 (done);  t=0: (1 + .9*1 - .5) + .9*.8*1 = 2.12
+    np.testing.assert_allclose(np.asarray(adv), [2.12, 1.0, 3.3], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(target), [2.62, 2.0, 4.8], rtol=1e-6)
+    # batched over envs (axis 1) gives the same per column
+    adv2, _ = ppo.gae(jnp.stack([r, r], 1), jnp.stack([v, v], 1), jnp.stack([nv, nv], 1), jnp.stack([d, d], 1), 0.9, 0.8)
+    np.testing.assert_allclose(np.asarray(adv2[:, 1]), np.asarray(adv), rtol=1e-6)
+
+
+def test_obs_norm_matches_numpy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(2.0, 3.0, size=(100, 4)), rng.normal(-1.0, 0.5, size=(60, 4))
+    s = ppo.obs_norm_update(ppo.obs_norm_update(ppo.obs_norm_init(4), jnp.asarray(a)), jnp.asarray(b))
+    both = np.concatenate([a, b])
+    np.testing.assert_allclose(np.asarray(s.mean), both.mean(0), rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(np.asarray(s.var), both.var(0), rtol=1e-3)
+
+
+class Bandit:
+    """One-step task: observe o ~ U(-1, 1)^2, reward -(|a - o|^2); optimum a = o, return 0."""
+
+    obs_size = 2
+    action_size = 2
+
+    def reset(self, key):
+        o = jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0)
+        return o, o
+
+    def step(self, key, state, action):
+        r = -jnp.sum((action - state) ** 2)
+        o, s = self.reset(key)
+        info = {"terminated": jnp.bool_(True), "truncated": jnp.bool_(False), "obs_final": state}
+        return o, s, r, jnp.bool_(True), info
+
+
+def test_ppo_solves_trivial_task():
+    c = tiny_config(num_envs=64, num_steps=4, update_epochs=4, num_minibatches=4, actor_hidden=(32, 32),
+                    critic_hidden=(32, 32), lr=3e-3, reward_scale=1.0, init_log_std=-1.0, total_steps=64 * 4 * 60)
+    out = jax.jit(ppo.make_train(c, Bandit()))(jax.random.PRNGKey(0))
+    ret = np.asarray(out["metrics"]["episode_return"])
+    # a = 0 scores -2/3 on average (plus the exploration noise); the optimum is 0.
+    assert ret[0] < -0.6  # the first rollout is the untrained policy
+    assert ret[-5:].mean() > -0.15, ret[-10:]
+
+
+def test_particle_full_reduction_return_rises():
+    """A CI-sized run of the shipped particle config: the mean episode return must rise clearly."""
+    c = ppo.load_config("particle")
+    env = TrackingEnv("particle", "tr3xr3")
+    steps = c.batch_size * 40
+    _, m = ppo.train_seeds(c, env, [0], total_steps=steps, chunk_updates=40)
+    ret = m["episode_return"][0]
+    early, late = np.nanmean(ret[:8]), np.nanmean(ret[-8:])
+    # the do-nothing lift u = u_d drifts off (about -960); a PD law gets about +300
+    assert late > early + 300, (early, late)
+    assert late > -300, late
+
+
+def _run_cli(args):
+    assert eqtrack(args) == 0
+
+
+def _write_config(path: Path, c: ppo.PPOConfig):
+    import yaml
+
+    path.write_text(yaml.safe_dump(cfg.to_dict(c)))
+    return path
+
+
+def test_resume_reproduces_uninterrupted_run(tmp_path):
+    conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 6))
+    common = ["train", "--system", "particle", "--variant", "tr3", "--seeds", "2", "--config", str(conf),
+              "--checkpoint-every", "2", "--quiet"]
+    _run_cli(common + ["--out", str(tmp_path / "full")])
+    _run_cli(common + ["--out", str(tmp_path / "cut"), "--stop-after", "2"])
+    assert json.loads((tmp_path / "cut" / "checkpoint.json").read_text())["done_updates"] == 2
+    assert not (tmp_path / "cut" / "policy.json").exists()
+    _run_cli(["train", "--resume", str(tmp_path / "cut"), "--quiet"])
+    for name in ("seed_0.npz", "seed_1.npz", "policy.npz"):
+        with np.load(tmp_path / "full" / name) as a, np.load(tmp_path / "cut" / name) as b:
+            assert a.files == b.files
+            for k in a.files:
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}:{k}")
+    assert (tmp_path / "full" / "curves.csv").read_text() == (tmp_path / "cut" / "curves.csv").read_text()
+    for f in ("config.yaml", "run.json", "curve.png", "git_commit.txt"):
+        assert (tmp_path / "cut" / f).is_file()
+    from eqtrack_ros.policy import load_policy
+
+    p = load_policy(tmp_path / "cut" / "policy.json")
+    assert p.metadata["training"]["env_steps"] == 16 * 8 * 6
+
+
+def test_resume_refuses_a_different_run(tmp_path):
+    conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 4))
+    _run_cli(["train", "--system", "particle", "--variant", "tr3", "--seeds", "1", "--config", str(conf),
+              "--checkpoint-every", "1", "--quiet", "--out", str(tmp_path / "r"), "--stop-after", "1"])
+    meta = json.loads((tmp_path / "r" / "checkpoint.json").read_text())
+    meta["profile_hash"] = "ffffffffffffffff"
+    (tmp_path / "r" / "checkpoint.json").write_text(json.dumps(meta))
+    assert eqtrack(["train", "--resume", str(tmp_path / "r"), "--quiet"]) == 2
+
+
+def test_config_rejects_unknown_keys(tmp_path):
+    text = (ppo.CONFIG_DIR / "particle.yaml").read_text() + "\nlearning_rate: 0.1\n"
+    (tmp_path / "bad.yaml").write_text(text)
+    with pytest.raises(cfg.ConfigError, match="unknown key"):
+        ppo.load_config(path=tmp_path / "bad.yaml")
+    for system in ("particle", "astrobee", "quadrotor"):
+        assert ppo.load_config(system).batch_size > 0
+
+
+_DEVICE_SCRIPT = textwrap.dedent(
+    """
+    import sys, jax, numpy as np
+    from eqtrack_ros import ppo
+    from eqtrack_ros.tracking import TrackingEnv
+    from test_ppo import tiny_config
+    c = tiny_config()
+    runner_devices = len(jax.devices())
+    assert (ppo.seed_sharding(2) is not None) == (runner_devices > 1)
+    rs, m = ppo.train_seeds(c, TrackingEnv("particle", "tr3xr3"), [0, 1], chunk_updates=2)
+    if runner_devices > 1:
+        assert len(rs.params["log_std"].sharding.device_set) == runner_devices
+    leaves = {f"leaf{i}": np.asarray(x) for i, x in enumerate(jax.tree_util.tree_leaves(rs.params))}
+    leaves.update({f"m_{k}": v for k, v in m.items()})
+    np.savez(sys.argv[1], devices=runner_devices, **leaves)
+    """
+)
+
+
+def test_two_devices_equal_one(tmp_path):
+    script = tmp_path / "run.py"
+    script.write_text(_DEVICE_SCRIPT)
+    results = {}
+    for n in (1, 2):
+        env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
+                   PYTHONPATH=os.pathsep.join([str(ROOT / "test"), str(ROOT)]))
+        out = tmp_path / f"d{n}.npz"
+        proc = subprocess.run([sys.executable, str(script), str(out)], env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        results[n] = dict(np.load(out))
+    assert int(results[1]["devices"]) == 1 and int(results[2]["devices"]) == 2
+    for k in results[1]:
+        if k != "devices":
+            np.testing.assert_allclose(results[2][k], results[1][k], rtol=1e-6, atol=1e-7, err_msg=k)
