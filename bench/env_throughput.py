@@ -42,11 +42,12 @@ def measure(system: str, variant: str, envs: int, steps: int, repeats: int) -> d
     t0 = time.perf_counter()
     run(jax.random.PRNGKey(0)).block_until_ready()
     compile_s = time.perf_counter() - t0
-    times = []
+    times, cpu = [], []
     for i in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run(jax.random.PRNGKey(i + 1)).block_until_ready()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     med = statistics.median(times)
     return {
         "system": system,
@@ -56,6 +57,9 @@ def measure(system: str, variant: str, envs: int, steps: int, repeats: int) -> d
         "compile_s": round(compile_s, 2),
         "median_s": round(med, 4),
         "env_steps_per_s": round(envs * steps / med),
+        # CPU seconds over all threads: comparable across runs even when other work shares the cores
+        "env_steps_per_cpu_s": round(envs * steps / statistics.median(cpu)),
+        "load_avg_1min": round(os.getloadavg()[0], 2),
     }
 
 
