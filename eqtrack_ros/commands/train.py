@@ -256,6 +256,10 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
         save_policy(out / f"seed_{seed}", env.system, env.variant, layers, log_std, mean, var, **kw)
         if i == best:
             save_policy(out / "policy", env.system, env.variant, layers, log_std, mean, var, **kw)
+    from ..policy import load_policy, update_metadata
+
+    check = mdp_check(load_policy(out / "policy.json", env.system), env.system)
+    update_metadata(out / "policy.json", training=dict(training_of(out / "policy.json"), mdp_check=check))
     thr = steps_to_threshold(env_steps, metrics["episode_return"], c.return_threshold)
     summary = dict(
         run, git_commit=commit, train_seconds=round(train_seconds, 1),
@@ -263,9 +267,43 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
         best_seed=int(seeds[best]), final_mean_episode_return=[None if not np.isfinite(f) else float(f) for f in final],
         return_threshold=c.return_threshold,
         steps_to_threshold=[None if not np.isfinite(t) else int(t) for t in thr],
+        mdp_check_best_seed=check,
     )
     (out / "run.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def mdp_check(policy, system, envs: int = 128, seed: int = 12345) -> dict:
+    """Deterministic policy on the tracking MDP for one episode per env (fresh seed, no exploration):
+    mean episode return, mean position error |r - r_d| [m] over the steps alive, fraction terminated."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..tracking import TrackingEnv
+
+    env = TrackingEnv(system, policy.variant)
+    T = env.episode_steps
+
+    @jax.jit
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        obs, s = jax.vmap(env.reset)(jax.random.split(k0, envs))
+
+        def body(c, k):
+            obs, s, ret, alive, err, term = c
+            err = err + alive * jnp.linalg.norm(system.position(s.x) - system.position(s.x_d), axis=-1)
+            obs, s, r, done, info = jax.vmap(env.step)(jax.random.split(k, envs), s, policy.mean_action(obs))
+            ret = ret + alive * r
+            term = term + alive * info["terminated"]
+            return (obs, s, ret, alive * (1 - done), err, term), alive
+
+        z = jnp.zeros(envs)
+        (_, _, ret, _, err, term), alive = jax.lax.scan(body, (obs, s, z, jnp.ones(envs), z, z), jax.random.split(k1, T))
+        return ret, err / alive.sum(0), term
+
+    ret, err, term = (np.asarray(x) for x in run(jax.random.PRNGKey(seed)))
+    return {"envs": envs, "seed": seed, "mean_episode_return": round(float(ret.mean()), 2),
+            "mean_position_error_m": round(float(err.mean()), 4), "terminated_fraction": round(float(term.mean()), 3)}
 
 
 def draw_fig1(system_name: str, out: Path, variants, threshold: float) -> Path:
@@ -323,6 +361,10 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def training_of(path: Path) -> dict:
+    return json.loads(Path(path).read_text())["training"]
+
+
 def _report(s: dict) -> None:
     if "stopped_at" in s:
         print(f"stopped after {s['stopped_at']} updates (checkpoint written)")
@@ -330,7 +372,9 @@ def _report(s: dict) -> None:
     print(
         f"{s['system']}/{s['variant']}: {len(s['seeds'])} seeds x {s['env_steps_per_seed']:,} env steps in "
         f"{s['train_seconds']:.0f} s ({s['env_steps_per_second']:,} steps/s); final return per seed "
-        f"{[None if r is None else round(r, 1) for r in s['final_mean_episode_return']]}; best seed {s['best_seed']}"
+        f"{[None if r is None else round(r, 1) for r in s['final_mean_episode_return']]}; best seed {s['best_seed']}; "
+        f"deterministic check: return {s['mdp_check_best_seed']['mean_episode_return']}, position error "
+        f"{s['mdp_check_best_seed']['mean_position_error_m']} m, terminated {s['mdp_check_best_seed']['terminated_fraction']}"
     )
 
 

@@ -29,13 +29,16 @@ costs:
   c_u: 0.05
 rho:                           # centred on hover thrust
   mean: [1.22625, 1.22625, 1.22625, 1.22625]
-  std: [0.01, 0.01, 0.01, 0.01]
+  # Small on purpose: the reference is an open-loop quadrotor, and thrust noise integrates twice
+  # into tilt, and tilt into falling. With std 0.01 N, 89 % of references left the termination
+  # bounds (|v_d| > 10 m/s) within 5 s whatever the policy did; with 0.002 N, 1.6 % do.
+  std: [0.002, 0.002, 0.002, 0.002]
 initial:
   reference_position: [2.0, 2.0, 1.0]
   full_rotation: false
   yaw_range: 3.14159265        # any heading
-  tilt_std: 0.1                # rad
-  reference_angular_velocity: 0.2
+  tilt_std: 0.05               # rad (reference tilt; see rho)
+  reference_angular_velocity: 0.02   # rad/s (an initial spin of the reference never stops)
   reference_velocity: 1.0
   position_offset_std: 0.3
   attitude_offset_std: 0.1
@@ -46,7 +49,7 @@ termination:
   max_velocity_error: 10.0
   max_angular_speed: 15.0
   penalty: 200.0
-  episode_steps: 500           # 10 s
+  episode_steps: 250           # 5 s (longer, the open-loop reference itself drifts out of bounds)
 reference:
   position_amplitude: [2.0, 2.0, 1.0]
   frequency: [0.02, 0.1]
