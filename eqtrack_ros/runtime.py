@@ -233,17 +233,7 @@ class TrackerCore:
         self.failsafe = np.clip(failsafe_command(system), self.lower, self.upper)
         fs_mu, fs_f = body_wrench(system, jnp.asarray(self.failsafe, jnp.float32))
         self._failsafe_wrench = (np.asarray(fs_mu, np.float64), np.asarray(fs_f, np.float64))
-        self.counters = _Counters()
-        self.warned: set[str] = set()
-        self.mode = "waiting"
-        self.reference = None  # SampledReference
-        self.trajectory: ReferenceTrajectory | None = None
-        self._hold = None  # (x_d, u_d) for hold modes
-        self._hold_kind = None
-        self._first_pose = None
-        self._last_stamp = -math.inf
-        self._last_good_time = None  # caller's steady clock
-        self.last_x = None
+        self.reset()
 
         def law(position, orientation, angular, linear, x_d, u_d):
             x = odometry_state(system, position, orientation, angular, linear)
@@ -266,6 +256,19 @@ class TrackerCore:
         self._warm_up()
 
     # -- set-up ------------------------------------------------------------------------------------
+    def reset(self):
+        """Forget all inputs (as a freshly started tracker), keeping the compiled control step."""
+        self.counters = _Counters()
+        self.warned: set[str] = set()
+        self.mode = "waiting"
+        self.reference = None  # SampledReference
+        self.trajectory: ReferenceTrajectory | None = None
+        self._hold = None  # (x_d, u_d) for hold modes
+        self._hold_kind = None
+        self._first_pose = None
+        self._last_stamp = -math.inf
+        self._last_good_time = None  # caller's steady clock
+
     def _warm_up(self):
         """Compile the control law once, so the first real odometry sample pays no compile time."""
         p, q = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)

@@ -186,10 +186,14 @@ def flight_errors(system, flight):
     keep = (tau >= traj.times[0]) & (tau <= traj.times[-1])
     odo = [o for o, k in zip(flight.odometry, keep) if k]
     stack = lambda f: np.stack([f(o) for o in odo])  # noqa: E731
-    x = jax.vmap(lambda p, q, w, v: odometry_state(system, p, q, w, v))(
-        stack(lambda o: o.position), stack(lambda o: o.orientation), stack(lambda o: o.angular),
-        stack(lambda o: o.linear))
-    x_d, _ = jax.vmap(ref.sample)(np.asarray(tau[keep], np.float32))
+
+    @jax.jit
+    def states(ref, tau, p, q, w, v):
+        x = jax.vmap(lambda p, q, w, v: odometry_state(system, p, q, w, v))(p, q, w, v)
+        return x, jax.vmap(ref.sample)(tau)[0]
+
+    x, x_d = states(ref, np.asarray(tau[keep], np.float32), stack(lambda o: o.position),
+                    stack(lambda o: o.orientation), stack(lambda o: o.angular), stack(lambda o: o.linear))
     return t[keep], x, x_d
 
 

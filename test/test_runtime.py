@@ -1,0 +1,305 @@
+"""The tracker's pure control step (runtime.TrackerCore), the simulator plant, conversions and bags.
+
+No ROS graph here: these run in-process in a few seconds. The ROS-graph tests are test_ros_*.py.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqtrack_ros import runtime
+from eqtrack_ros.controllers import make_controller
+from eqtrack_ros.runtime import Odometry, RuntimeConfig, TrackerCore
+from eqtrack_ros.ros import enable_compile_cache
+from eqtrack_ros.systems import make_system
+
+enable_compile_cache()  # XLA compilations persist across runs (transparent; see ros/__init__.py)
+
+BASELINE = {"particle": "pd", "astrobee": "geometric", "quadrotor": "geometric"}
+SYSTEMS = list(BASELINE)
+
+
+@pytest.fixture(scope="module", params=SYSTEMS)
+def setup(request):
+    system = make_system(request.param)
+    core = TrackerCore(system, make_controller(system, BASELINE[request.param]), RuntimeConfig(stale_timeout=0.2))
+    traj = runtime.planned_trajectory(system, seed=1, duration=8.0)
+    return system, core, traj
+
+
+def odom_at(traj, k, stamp, **changes):
+    fields = dict(stamp=stamp, position=traj.positions[k], orientation=traj.orientations[k],
+                  angular=traj.angular[k], linear=traj.linear[k], frame_id="world", child_frame_id="base_link")
+    fields.update(changes)
+    return Odometry(**fields)
+
+
+@pytest.fixture
+def fresh(setup):
+    """The module's TrackerCore, reset (keeps its compiled control step: tests stay fast)."""
+    core = setup[1]
+    core.reset()
+    return core
+
+
+def test_failsafe_is_rest_command(setup):
+    system, core, _ = setup
+    if system.name == "quadrotor":
+        np.testing.assert_allclose(core.failsafe, np.full(4, system.hover_thrust), rtol=1e-5)
+    else:
+        np.testing.assert_array_equal(core.failsafe, np.zeros(system.action_dim))
+    assert core.within_limits(core.failsafe)
+
+
+def test_modes_hold_and_track_without_recompiling(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    n0 = core.compile_count()
+    # before a reference: hold the first received pose (x_d at rest there)
+    first = odom_at(traj, 0, 0.0, position=traj.positions[0] + 0.3)
+    cmd, _ = core.on_odometry(first, 0.0)
+    assert cmd.mode == "hold_initial"
+    x_d, u_d, _ = core.desired(0.0)
+    np.testing.assert_allclose(np.asarray(system.position(x_d)), first.position, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(system.world_velocity(x_d)), 0.0, atol=1e-7)
+    ok, _ = core.set_reference(runtime.ReferenceTrajectory(**{**traj.__dict__, "start": 1.0}))
+    assert ok
+    n1 = core.compile_count()
+    assert n1 <= n0 + 1  # at most one compile for this reference length, at set_reference
+    modes = []
+    dt = system.dt
+    for k in range(1, 9 * int(round(1 / dt)) + 40):
+        t = k * dt
+        i = min(max(int(round((t - 1.0) / dt)), 0), len(traj.times) - 1)
+        cmd, kind = core.on_odometry(odom_at(traj, i, t), t)
+        assert kind is None and core.within_limits(cmd.u)
+        modes.append(cmd.mode)
+    assert modes[0] == "pre_start" and "tracking" in modes and modes[-1] == "hold_final"
+    x_d, _, mode = core.desired(100.0)
+    assert mode == "hold_final"
+    np.testing.assert_allclose(np.asarray(system.position(x_d)), traj.positions[-1], atol=1e-5)
+    assert core.compile_count() == n1  # nothing compiled inside the control steps
+
+
+def test_rejects_bad_odometry_and_keeps_last_state(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    assert core.on_odometry(odom_at(traj, 0, 1.0), 0.0)[0] is not None
+    cases = {
+        "non_finite": odom_at(traj, 1, 2.0, position=np.array([np.nan, 0.0, 0.0])),
+        "quaternion_norm": odom_at(traj, 1, 3.0, orientation=np.zeros(4)),
+        "out_of_order": odom_at(traj, 1, 0.5),
+        "frame_id": odom_at(traj, 1, 4.0, frame_id="map"),
+        "child_frame_id": odom_at(traj, 1, 5.0, child_frame_id="other"),
+    }
+    for kind, odom in cases.items():
+        cmd, warn = core.on_odometry(odom, 0.01)
+        assert cmd is None and warn == kind
+        assert core.on_odometry(odom, 0.01) == (None, None)  # warned once, counted twice
+        assert core.counters.rejected[kind] == 2
+    assert np.isinf(cases["non_finite"].angular).sum() == 0  # (the case really is NaN, not inf)
+    inf = odom_at(traj, 1, 6.0, linear=np.array([np.inf, 0.0, 0.0]))
+    assert core.on_odometry(inf, 0.01)[0] is None
+
+
+def test_stale_odometry_failsafe_and_recovery(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    core.on_odometry(odom_at(traj, 0, 1.0), now=10.0)
+    assert core.tick(10.1) is None  # within stale_timeout = 0.2 s
+    cmd = core.tick(10.21)
+    assert cmd.mode == "failsafe" and np.array_equal(cmd.u, core.failsafe)
+    assert core.status()["mode"] == "failsafe" and core.counters.failsafe_count == 1
+    core.tick(10.3)
+    assert core.counters.failsafe_count == 1  # one episode, two failsafe commands
+    back, _ = core.on_odometry(odom_at(traj, 1, 1.0 + system.dt), now=10.35)
+    assert back.mode != "failsafe" and core.tick(10.4) is None
+
+
+def test_rejects_bad_references(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    d = traj.__dict__
+    bad_times = {**d, "times": traj.times[::-1].copy()}
+    empty = {**d, **{k: v[:0] for k, v in d.items() if isinstance(v, np.ndarray)}}
+    nan = {**d, "positions": np.where(np.arange(len(traj.times))[:, None] == 3, np.nan, traj.positions)}
+    frame = {**d, "frame_id": "map"}
+    for fields, kind in ((bad_times, "reference_times"), (empty, "reference_empty"),
+                         (nan, "reference_non_finite"), (frame, "reference_frame_id")):
+        ok, warn = core.set_reference(runtime.ReferenceTrajectory(**fields))
+        assert not ok and warn == kind and core.reference is None
+    assert core.set_reference(traj)[0]
+
+
+def test_every_command_finite_and_within_limits_under_garbage(setup, fresh):
+    """Finite but absurd odometry (huge errors and rates) still yields commands inside the limits."""
+    system, _, traj = setup
+    core = fresh
+    core.set_reference(traj)
+    rng = np.random.default_rng(0)
+    for k in range(200):
+        q = rng.normal(size=4)
+        odom = odom_at(traj, 0, 0.01 * (k + 1), position=rng.normal(scale=1e4, size=3),
+                       orientation=q / np.linalg.norm(q), angular=rng.normal(scale=1e3, size=3),
+                       linear=rng.normal(scale=1e4, size=3))
+        cmd, _ = core.on_odometry(odom, 0.0)
+        assert core.within_limits(cmd.u), cmd.u
+        assert np.all(np.isfinite(cmd.force)) and np.all(np.isfinite(cmd.torque))
+
+
+def test_non_finite_controller_output_becomes_failsafe():
+    from eqtrack_ros.control import Controller
+
+    system = make_system("quadrotor")
+    nan_ctrl = Controller("nan", system, lambda s: jnp.full(4, jnp.nan))
+    core = TrackerCore(system, nan_ctrl)
+    cmd, _ = core.on_odometry(Odometry(0.0, np.zeros(3), np.array([0, 0, 0, 1.0]), np.zeros(3), np.zeros(3),
+                                       "world", "base_link"), 0.0)
+    np.testing.assert_array_equal(cmd.u, core.failsafe)
+    assert core.counters.non_finite_outputs == 1
+
+
+def test_odometry_state_round_trip(setup):
+    system, _, traj = setup
+    x = runtime.odometry_state(system, traj.positions[5], traj.orientations[5], traj.angular[5], traj.linear[5])
+    p, q, w, v = runtime.state_odometry(system, x)
+    np.testing.assert_allclose(np.asarray(p), traj.positions[5], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(v), traj.linear[5], atol=1e-5)
+    if system.name != "particle":
+        assert abs(abs(float(np.dot(np.asarray(q), traj.orientations[5]))) - 1.0) < 1e-6
+
+
+# --- the simulator plant ---------------------------------------------------------------------------
+
+
+def test_plant_disturbance_is_exact_for_the_particle():
+    """A world force F on the particle equals commanding u + F (the particle is linear)."""
+    from eqtrack_sim.plant import Plant, initial_state
+
+    system = make_system("particle")
+    F = np.array([0.3, -0.2, 0.1])
+    x0 = initial_state(system, [1.0, 2.0, 3.0], [0, 0, 0, 1.0])
+    a = Plant(system, x0, disturbance_force=F, saturate=False)
+    b = Plant(system, x0, saturate=False)
+    u = np.array([0.2, 0.1, -0.4])
+    a.command(u)
+    b.command(u + F)
+    for _ in range(20):
+        a.step()
+        b.step()
+    np.testing.assert_allclose(np.asarray(a.x.r), np.asarray(b.x.r), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(a.x.v), np.asarray(b.x.v), atol=1e-5)
+
+
+def test_plant_force_on_astrobee_matches_body_force_when_not_rotating():
+    """Astrobee at rest, no torque: a world force F equals the body force R^T F in the command."""
+    from eqtrack_sim.plant import Plant
+
+    from eqtrack_ros import lie
+
+    system = make_system("astrobee")
+    R = np.asarray(lie.so3_exp(jnp.array([0.3, -0.5, 0.9])))
+    x0 = runtime.RigidBodyState(R=jnp.asarray(R, jnp.float32), r=jnp.zeros(3), w=jnp.zeros(3), v=jnp.zeros(3))
+    F = np.array([0.4, 0.2, -0.3])
+    a = Plant(system, x0, disturbance_force=F, saturate=False)
+    b = Plant(system, x0, saturate=False)
+    a.command(np.zeros(6))
+    b.command(np.concatenate([np.zeros(3), R.T @ F]))
+    for _ in range(20):
+        a.step()
+        b.step()
+    np.testing.assert_allclose(np.asarray(a.x.r), np.asarray(b.x.r), atol=1e-5)
+
+
+def test_plant_ignores_non_finite_and_saturates():
+    from eqtrack_sim.plant import Plant, initial_state
+
+    system = make_system("quadrotor")
+    plant = Plant(system, initial_state(system, [0, 0, 1.0], [0, 0, 0, 1.0]))
+    np.testing.assert_allclose(plant.u, np.full(4, system.hover_thrust), rtol=1e-5)  # hover until commanded
+    assert plant.command(np.array([5.0, -1.0, 1.0, 1.0]))
+    np.testing.assert_array_equal(plant.u, [3.0, 0.0, 1.0, 1.0])
+    held = plant.u.copy()
+    assert not plant.command(np.array([np.nan, 1.0, 1.0, 1.0]))
+    np.testing.assert_array_equal(plant.u, held)
+    plant.step()
+    assert plant.finite() and plant.ignored == 1
+
+
+# --- conversions and bags (messages, no graph) ----------------------------------------------------
+
+
+def test_message_round_trips(setup, fresh):
+    from eqtrack_ros.ros import convert
+
+    system, _, traj = setup
+    core = fresh
+    back = convert.reference_from_msg(convert.reference_msg(traj))
+    for name in ("times", "positions", "orientations", "angular", "linear", "angular_acc", "linear_acc"):
+        np.testing.assert_allclose(getattr(back, name), getattr(traj, name), atol=1e-9, err_msg=name)
+    msg = convert.odometry_msg(1_234_567_891, traj.positions[2], traj.orientations[2], traj.angular[2],
+                               traj.linear[2])
+    o = convert.odometry_from_msg(msg)
+    assert o.stamp_ns == 1_234_567_891 and o.frame_id == "world" and o.child_frame_id == "base_link"
+    np.testing.assert_array_equal(o.position, traj.positions[2])
+    cmd, _ = core.on_odometry(o, 0.0)
+    stamp, torque, force = convert.wrench_from_msg(convert.wrench_msg(cmd))
+    assert stamp == 1_234_567_891
+    np.testing.assert_allclose(runtime.wrench_command(system, torque, force)
+                               if system.name != "quadrotor" else convert.rotors_from_msg(convert.rotor_msg(cmd.u)),
+                               cmd.u)
+
+
+def test_bag_writer_opens_in_rosbags_and_mcap(tmp_path):
+    from mcap.reader import make_reader
+    from rclpy.serialization import serialize_message
+
+    from eqtrack_ros.ros import bag, convert
+
+    path = tmp_path / "b"
+    w = bag.BagWriter(path)
+    w.add_topic("/odom", "nav_msgs/msg/Odometry")
+    w.add_topic("/clock", "rosgraph_msgs/msg/Clock")
+    sent = []
+    for k in range(5):
+        m = convert.odometry_msg(k * 20_000_000, [k, 2.0, 3.0], [0, 0, 0, 1.0], [0.1, 0, 0], [k * 0.5, 0, 0])
+        data = serialize_message(m)
+        w.write("/odom", k * 20_000_000, data)
+        w.write("/clock", k * 20_000_000, serialize_message(convert.clock_msg(k * 20_000_000)))
+        sent.append(data)
+    w.close()
+    meta = (path / "metadata.yaml").read_text()
+    assert "version: 9" in meta and "storage_identifier: mcap" in meta
+    odoms = [msg for topic, _, _, msg in bag.read_messages(path) if topic == "/odom"]
+    assert [o.pose.pose.position.x for o in odoms] == [float(k) for k in range(5)]
+    assert [convert.odometry_from_msg(o).stamp_ns for o in odoms] == [k * 20_000_000 for k in range(5)]
+    mcap_file = next(path.glob("*.mcap"))
+    with open(mcap_file, "rb") as fh:
+        reader = make_reader(fh)
+        schemas = {s.name for s in reader.get_summary().schemas.values()}
+        counts = reader.get_summary().statistics.channel_message_counts
+    assert {"nav_msgs/msg/Odometry", "rosgraph_msgs/msg/Clock"} <= schemas
+    assert sorted(counts.values()) == [5, 5]
+    raw = [d for t, _, _, d in bag.read_raw(path, ["/odom"])]
+    assert raw == sent  # byte-for-byte what was written
+
+
+def test_metrics_on_known_errors():
+    from eqtrack_ros.metrics import trajectory_rms
+    from eqtrack_ros.systems import PointMassState
+
+    system = make_system("particle")
+    n = 400
+    t = np.arange(n) * 0.05
+    r_d = np.zeros((n, 3))
+    r = r_d + np.where((t < 10.0)[:, None], [0.3, 0.0, 0.0], [0.0, 0.04, 0.0])
+    x = PointMassState(r=jnp.asarray(r, jnp.float32), v=jnp.zeros((n, 3)))
+    x_d = PointMassState(r=jnp.asarray(r_d, jnp.float32), v=jnp.full((n, 3), 0.1))
+    out = trajectory_rms(system, t, x, x_d)
+    assert out["rms_settled"]["position_cm"] == pytest.approx(4.0, rel=1e-5)
+    assert out["rms"]["position_cm"] == pytest.approx(np.sqrt((200 * 30.0**2 + 200 * 4.0**2) / 400), rel=1e-5)
+    assert out["rms"]["velocity_cm_s"] == pytest.approx(10 * np.sqrt(3), rel=1e-5)
+    json.dumps(out)
