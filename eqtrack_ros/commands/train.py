@@ -341,11 +341,19 @@ def _cmd_train(args) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     out = Path(args.out or f"runs/{args.system}")
     if args.all_variants:
-        variants = variant_names(args.system)
+        from ..quotients import FULL_REDUCTION
+
+        # the full reduction first: it is the deployed policy, so it is ready soonest
+        variants = sorted(variant_names(args.system), key=lambda v: v != FULL_REDUCTION[args.system])
         summaries = {}
         for v in variants:
-            summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, args.checkpoint_every,
-                                     progress=not args.quiet)
+            done = _finished_run(out / v, args.system, v, seeds, steps, c) if args.skip_done else None
+            if done is not None:
+                print(f"{args.system}/{v}: reusing the finished identical run in {out / v}")
+                summaries[v] = done
+            else:
+                summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, args.checkpoint_every,
+                                         progress=not args.quiet)
             _report(summaries[v])
         fig = draw_fig1(args.system, out, variants, c.return_threshold)
         table = {v: {"steps_to_threshold": s["steps_to_threshold"], "final_mean_episode_return": s["final_mean_episode_return"],
@@ -361,6 +369,23 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _finished_run(out: Path, system, variant, seeds, steps, c) -> dict | None:
+    """run.json of a finished run with exactly these settings (same config and profile hash), else None."""
+    from ..systems import make_system
+
+    try:
+        s = json.loads((out / "run.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    from .. import ppo
+
+    want = {"system": system, "variant": variant, "seeds": list(seeds), "steps": int(steps),
+            "config_hash": cfg.stable_hash(ppo.replace(c, total_steps=int(steps))),
+            "profile_hash": make_system(system).hash()}
+    ok = all(s.get(k) == v for k, v in want.items()) and (out / "policy.json").is_file()
+    return s if ok else None
+
+
 def training_of(path: Path) -> dict:
     return json.loads(Path(path).read_text())["training"]
 
@@ -369,13 +394,15 @@ def _report(s: dict) -> None:
     if "stopped_at" in s:
         print(f"stopped after {s['stopped_at']} updates (checkpoint written)")
         return
-    print(
-        f"{s['system']}/{s['variant']}: {len(s['seeds'])} seeds x {s['env_steps_per_seed']:,} env steps in "
-        f"{s['train_seconds']:.0f} s ({s['env_steps_per_second']:,} steps/s); final return per seed "
-        f"{[None if r is None else round(r, 1) for r in s['final_mean_episode_return']]}; best seed {s['best_seed']}; "
-        f"deterministic check: return {s['mdp_check_best_seed']['mean_episode_return']}, position error "
-        f"{s['mdp_check_best_seed']['mean_position_error_m']} m, terminated {s['mdp_check_best_seed']['terminated_fraction']}"
-    )
+    finals = [None if r is None else round(r, 1) for r in s["final_mean_episode_return"]]
+    line = (f"{s['system']}/{s['variant']}: {len(s['seeds'])} seeds x {s['env_steps_per_seed']:,} env steps in "
+            f"{s['train_seconds']:.0f} s ({s['env_steps_per_second']:,} steps/s); final return per seed {finals}; "
+            f"best seed {s['best_seed']}")
+    chk = s.get("mdp_check_best_seed")
+    if chk:
+        line += (f"; deterministic check: return {chk['mean_episode_return']}, position error "
+                 f"{chk['mean_position_error_m']} m, terminated {chk['terminated_fraction']}")
+    print(line)
 
 
 def register(sub) -> None:
@@ -391,6 +418,8 @@ def register(sub) -> None:
     p.add_argument("--resume", help="continue the interrupted run in this directory")
     p.add_argument("--checkpoint-every", type=int, help="updates between checkpoints (default: 1/20 of the run)")
     p.add_argument("--stop-after", type=int, help=argparse_suppress())
+    p.add_argument("--skip-done", action="store_true",
+                   help="with --all-variants: reuse a variant's finished run with identical settings")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 

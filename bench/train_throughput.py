@@ -1,0 +1,103 @@
+"""PPO training throughput per system: env steps per second including the updates, after compile.
+
+    .venv/bin/python bench/train_throughput.py [--systems particle astrobee quadrotor] [--repeats 3]
+
+For each system it times the shipped config (configs/<system>.yaml) and the same config at the
+paper's network sizes (actor/critic 3x64 particle, 6x128 rigid bodies). Compile time (jit lowering
++ XLA compile of a chunk of updates) is reported separately; the throughput is the median over
+--repeats runs of --updates updates each. Prints a Markdown table (and --json FILE writes it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import jax  # noqa: E402
+
+from eqtrack_ros import ppo  # noqa: E402
+from eqtrack_ros.quotients import FULL_REDUCTION  # noqa: E402
+from eqtrack_ros.tracking import TrackingEnv  # noqa: E402
+
+PAPER_HIDDEN = {"particle": (64, 64, 64), "astrobee": (128,) * 6, "quadrotor": (128,) * 6}
+
+
+def cpu_seconds() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def measure(system: str, c: ppo.PPOConfig, seeds: int, updates: int, repeats: int) -> dict:
+    env = TrackingEnv(system, FULL_REDUCTION[system])
+    trainer = ppo.make_trainer(c, env, total_steps=c.batch_size * updates * (repeats + 1))
+    runner = ppo.SeedRunner(trainer, seeds)
+    rs = runner.init(ppo.seed_keys(range(seeds)))
+    jax.block_until_ready(rs)
+    t0 = time.perf_counter()
+    fn = jax.jit(jax.vmap(lambda r: trainer.scan_updates(r, updates)))
+    compiled = fn.lower(rs).compile()
+    compile_s = time.perf_counter() - t0
+    times, cpus = [], []
+    for _ in range(repeats):
+        c0, t0 = cpu_seconds(), time.perf_counter()
+        rs, m = compiled(rs)
+        jax.block_until_ready(rs)
+        times.append(time.perf_counter() - t0)
+        cpus.append(cpu_seconds() - c0)
+    steps = updates * c.batch_size * seeds
+    med = statistics.median(times)
+    return {
+        "system": system, "variant": FULL_REDUCTION[system], "hidden": list(c.actor_hidden), "seeds": seeds,
+        "num_envs": c.num_envs, "num_steps": c.num_steps, "epochs": c.update_epochs, "minibatches": c.num_minibatches,
+        "env_steps_per_run": steps, "compile_s": round(compile_s, 1), "run_s_median": round(med, 2),
+        "env_steps_per_s": round(steps / med), "env_steps_per_cpu_s": round(steps / statistics.median(cpus)),
+        "load_avg_1min": round(os.getloadavg()[0], 1),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--systems", nargs="+", default=["particle", "astrobee", "quadrotor"])
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--updates", type=int, default=8, help="updates per timed run")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only", choices=["shipped", "paper"], help="time only one of the two network sizes")
+    ap.add_argument("--json")
+    args = ap.parse_args()
+    rows = []
+    for system in args.systems:
+        base = ppo.load_config(system)
+        kinds = {"shipped": base, "paper": ppo.replace(base, actor_hidden=PAPER_HIDDEN[system], critic_hidden=PAPER_HIDDEN[system])}
+        for kind, c in kinds.items():
+            if args.only and kind != args.only:
+                continue
+            r = measure(system, c, args.seeds, args.updates, args.repeats)
+            r["network"] = kind
+            rows.append(r)
+            print(json.dumps(r), file=sys.stderr, flush=True)
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.python_version()}, jax {jax.__version__}, "
+          f"devices {jax.devices()}")
+    print("| system / variant | network | envs x steps, epochs x minibatches | env-steps/s (incl. updates) | "
+          "env-steps per CPU-s | compile [s] | load avg |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        hid = "x".join(str(h) for h in r["hidden"]) if len(set(r["hidden"])) > 1 else f"{len(r['hidden'])}x{r['hidden'][0]}"
+        print(f"| {r['system']} / {r['variant']} | {r['network']} {hid} | {r['num_envs']} x {r['num_steps']}, "
+              f"{r['epochs']} x {r['minibatches']} | {r['env_steps_per_s']:,} | {r['env_steps_per_cpu_s']:,} | "
+              f"{r['compile_s']} | {r['load_avg_1min']} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

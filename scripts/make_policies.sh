@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Regenerates the shipped policies/ (all 8 variants), their learning curves and one Fig. 1 panel
+# per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
+#   make policies            # or: bash scripts/make_policies.sh
+# Override with SEEDS=..., PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
+# Training runs land in $RUNS/<system>/<variant>/ (checkpoints, per-seed policies); finished runs
+# with identical settings are reused (--skip-done), interrupted ones can be continued with
+# `eqtrack train --resume $RUNS/<system>/<variant>`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+EQTRACK=${EQTRACK:-eqtrack}
+command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
+SEEDS=${SEEDS:-2}
+RUNS=${RUNS:-runs/policies}
+declare -A STEPS=(
+  [particle]=${PARTICLE_STEPS:-2000000}
+  [astrobee]=${ASTROBEE_STEPS:-3000000}
+  [quadrotor]=${QUADROTOR_STEPS:-3000000}
+)
+SYSTEMS=${SYSTEMS:-particle astrobee quadrotor}
+for system in $SYSTEMS; do
+  "$EQTRACK" train --system "$system" --all-variants --seeds "$SEEDS" --steps "${STEPS[$system]}" \
+    --out "$RUNS/$system" --skip-done --quiet
+  mkdir -p "policies/$system"
+  for run in "$RUNS/$system"/*/; do
+    variant=$(basename "$run")
+    [ -f "$run/policy.json" ] || continue
+    cp "$run/policy.npz" "policies/$system/$variant.npz"
+    cp "$run/policy.json" "policies/$system/$variant.json"
+    cp "$run/curves.csv" "policies/$system/${variant}_curves.csv"
+  done
+  cp "$RUNS/$system/fig1_$system.png" "policies/$system/fig1_$system.png"
+  cp "$RUNS/$system/summary.json" "policies/$system/summary.json"
+done
+echo "policies/ updated"
