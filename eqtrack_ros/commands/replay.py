@@ -1,0 +1,64 @@
+"""`eqtrack replay --offline BAG`: recompute a recorded flight's commands; `eqtrack replay BAG`: play it."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+
+def _cmd_replay(args) -> int:
+    from ..ros.bag import BagError
+
+    if not args.offline:
+        if args.policy or args.controller or args.json or args.plots or args.tolerance is not None:
+            print("eqtrack replay: --policy/--controller/--json/--plots/--tolerance need --offline", file=sys.stderr)
+            return 2
+        from ..ros.replay import main as play  # rclpy only here
+
+        return play([args.bag, *args.play_args])
+    from ..replay import format_report, replay_offline
+
+    try:
+        report = replay_offline(args.bag, policy=args.policy, controller=args.controller, namespace=args.namespace,
+                                system_name=args.system, recover=args.recover, plots=args.plots)
+    except BagError as exc:
+        print(f"eqtrack replay: error: {exc}", file=sys.stderr)
+        return 2
+    if report["recovered"]:
+        print(f"eqtrack replay: warning: {report['recovered']}", file=sys.stderr)
+    print(format_report(report))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=2, allow_nan=False, default=_nan_free) + "\n")
+    if args.tolerance is not None:
+        worst = report["commands"]["actuator"]["max_abs"]
+        if not worst <= args.tolerance:  # also fails on nan (nothing compared)
+            print(f"eqtrack replay: recomputed commands differ from the recorded ones by up to {worst:.3g} "
+                  f"(tolerance {args.tolerance:g})", file=sys.stderr)
+            return 1
+    return 0
+
+
+def _nan_free(obj):
+    raise TypeError(f"not JSON serialisable: {obj!r}")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("replay", help="replay a rosbag2-MCAP bag: --offline recomputes and compares the commands",
+                       description="Without --offline, plays the bag into ROS (as the `replay` executable; "
+                                   "extra player options after the bag, e.g. --rate 2 --clock).")
+    p.add_argument("bag", help="bag directory (metadata.yaml + .mcap) or .mcap file")
+    p.add_argument("--offline", action="store_true", help="recompute TrackerCore's commands (no ROS graph)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--policy", default="", help="policy file to recompute with (default: what flew)")
+    g.add_argument("--controller", default="", help="analytic controller to recompute with (default: what flew)")
+    p.add_argument("--system", default="", help="system that flew (default: from the tracker's diagnostics)")
+    p.add_argument("--namespace", default=None, help="vehicle namespace in the bag (default: the only one)")
+    p.add_argument("--recover", action="store_true", help="also read a truncated MCAP file up to the cut")
+    p.add_argument("--json", default="", help="write the report here")
+    p.add_argument("--plots", default="", help="directory for command and tracking-error plots")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="exit 1 when an actuator command differs by more than this (regression check)")
+    p.add_argument("play_args", nargs="*", help="(online) options passed to the player")
+    p.set_defaults(func=_cmd_replay)

@@ -1,0 +1,383 @@
+"""Offline replay of a recorded flight: recompute the tracker's commands and compare (no rclpy).
+
+For each recorded odometry message, in the order the recorder logged it (a reference logged at the
+same time is applied first), the same `runtime.TrackerCore` the node runs computes the command;
+recomputed and recorded commands are paired by the odometry stamp they answer (commands carry it) and
+compared per channel (max and RMS of the difference). With the policy that flew, they agree to float
+round-off; with another policy or code change the report is the regression check. Also reported: the
+recorded flight's tracking errors (metrics.py, `rms` / `rms_settled` as `eqtrack evaluate`) and the
+latency the tracker recorded in its diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .bagfile import Bag, open_bag
+from .ros.bag import BagError
+
+ODOM_TYPE = "nav_msgs/msg/Odometry"
+TYPES = {
+    "odom": ODOM_TYPE,
+    "reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+    "cmd_wrench": "geometry_msgs/msg/WrenchStamped",
+    "cmd_rotor_thrusts": "std_msgs/msg/Float64MultiArray",
+    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+WRENCH_CHANNELS = ("torque_x", "torque_y", "torque_z", "force_x", "force_y", "force_z")
+
+
+@dataclass
+class RecordedFlight:
+    """One vehicle's flight as the bag holds it (runtime conventions), with recorder log times (ns)."""
+
+    bag: Bag
+    namespace: str
+    system_name: str
+    controller_name: str  # from the tracker's diagnostics ('' when none were recorded)
+    odometry: list = field(default_factory=list)  # (log_ns, runtime.Odometry)
+    references: list = field(default_factory=list)  # (log_ns, runtime.ReferenceTrajectory)
+    wrench: list = field(default_factory=list)  # (log_ns, stamp_ns, torque (3,), force (3,))
+    rotors: list = field(default_factory=list)  # (log_ns, thrusts (4,))
+    diagnostics: list = field(default_factory=list)  # dict of key/values per status
+    counts: dict = field(default_factory=dict)
+
+
+def find_namespace(bag: Bag, namespace: str | None) -> str:
+    """The vehicle namespace ('' or '/ns') whose `odom` the bag holds; BagError when none or ambiguous."""
+    if namespace is not None:
+        ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+        if bag.topic(f"{ns}/odom") is None:
+            raise BagError(f"{bag.path}: no '{ns}/odom' topic in the bag; it holds: {_listing(bag)}")
+        return ns
+    found = [t.name[: -len("/odom")] for t in bag.topics if t.name.endswith("/odom") and t.msgtype == ODOM_TYPE]
+    if not found:
+        raise BagError(f"{bag.path}: no odometry topic (…/odom, {ODOM_TYPE}) in the bag; it holds: {_listing(bag)}")
+    if len(found) > 1:
+        raise BagError(f"{bag.path}: several vehicles ({', '.join(n or '/' for n in found)}); choose one with --namespace")
+    return found[0]
+
+
+def _listing(bag: Bag) -> str:
+    return ", ".join(f"{t.name} ({t.msgtype}, {t.count})" for t in bag.topics) or "no topics"
+
+
+def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "") -> RecordedFlight:
+    """Read odometry, reference, commands and diagnostics; BagError naming what is missing."""
+    from .ros import convert
+
+    ns = find_namespace(bag, namespace)
+    names = {f"{ns}/{k}": k for k in TYPES}
+    for key in ("odom", "reference", "cmd_wrench"):
+        t = bag.topic(f"{ns}/{key}")
+        if t is None or t.msgtype != TYPES[key]:
+            got = "missing" if t is None else f"of type {t.msgtype}"
+            raise BagError(f"{bag.path}: needed topic '{ns}/{key}' ({TYPES[key]}) is {got}; the bag holds: "
+                           f"{_listing(bag)}")
+    flight = RecordedFlight(bag=bag, namespace=ns, system_name=system_name, controller_name="")
+    hardware = set()
+    for m in bag.messages(list(names)):
+        key = names[m.topic]
+        if m.msgtype != TYPES[key]:
+            continue
+        flight.counts[m.topic] = flight.counts.get(m.topic, 0) + 1
+        msg = bag.deserialize(m.data, m.msgtype)
+        if key == "odom":
+            flight.odometry.append((m.log_time_ns, convert.odometry_from_msg(msg)))
+        elif key == "reference":
+            flight.references.append((m.log_time_ns, convert.reference_from_msg(msg)))
+        elif key == "cmd_wrench":
+            stamp, torque, force = convert.wrench_from_msg(msg)
+            flight.wrench.append((m.log_time_ns, stamp, torque, force))
+        elif key == "cmd_rotor_thrusts":
+            flight.rotors.append((m.log_time_ns, np.asarray(msg.data, np.float64)))
+        else:
+            for st in msg.status:
+                values = {kv.key: kv.value for kv in st.values}
+                flight.diagnostics.append(values)
+                if st.hardware_id:
+                    hardware.add(st.hardware_id)
+                flight.controller_name = values.get("controller", flight.controller_name)
+    for key, rows in (("odom", flight.odometry), ("reference", flight.references), ("cmd_wrench", flight.wrench)):
+        if not rows:
+            raise BagError(f"{bag.path}: needed topic '{ns}/{key}' holds no messages")
+    if not flight.system_name:
+        if len(hardware) != 1:
+            raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
+                           f"{sorted(hardware) or 'none'}); pass --system")
+        flight.system_name = hardware.pop()
+    if flight.system_name == "quadrotor" and not flight.rotors:
+        raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' (quadrotor rotor thrusts) holds no messages")
+    return flight
+
+
+def flight_controller(flight: RecordedFlight, policy: str = "", controller: str = ""):
+    """(system, Controller, description): --policy / --controller, else what the diagnostics say flew."""
+    from .runtime import make_tracker_controller
+
+    if policy and controller:
+        from .config import ConfigError
+
+        raise ConfigError("give either --policy or --controller, not both")
+    if policy:
+        system, ctrl = make_tracker_controller(flight.system_name, "policy", policy=policy)
+        return system, ctrl, f"{ctrl.name} ({policy})"
+    name = controller or flight.controller_name
+    if not name:
+        raise BagError(f"{flight.bag.path}: the bag records no tracker diagnostics naming the controller; "
+                       f"pass --policy FILE or --controller NAME")
+    if name.startswith("policy:"):
+        variant = name.split("/", 1)[1] if "/" in name else ""
+        system, ctrl = make_tracker_controller(flight.system_name, "policy", variant=variant)
+        from .policy import default_policy_path
+
+        return system, ctrl, f"{ctrl.name} (shipped {default_policy_path(flight.system_name, variant)})"
+    system, ctrl = make_tracker_controller(flight.system_name, name)
+    return system, ctrl, ctrl.name
+
+
+def recompute(system, controller, flight: RecordedFlight):
+    """TrackerCore's command for every recorded odometry message: list of (Odometry, Command or None)."""
+    from .runtime import RuntimeConfig, TrackerCore
+
+    first = flight.odometry[0][1]
+    core = TrackerCore(system, controller, RuntimeConfig(
+        stale_timeout=math.inf, world_frame=first.frame_id, body_frame=first.child_frame_id))
+    # reference before odometry at equal log times: the sim starts only once the reference is out
+    events = sorted([(t, 0, i) for i, (t, _) in enumerate(flight.references)]
+                    + [(t, 1, i) for i, (t, _) in enumerate(flight.odometry)])
+    out = []
+    for t, kind, i in events:
+        if kind == 0:
+            core.set_reference(flight.references[i][1])
+        else:
+            odom = flight.odometry[i][1]
+            cmd, _ = core.on_odometry(odom, t * 1e-9)
+            out.append((odom, cmd))
+    return out, core
+
+
+def recorded_commands(flight: RecordedFlight):
+    """{stamp_ns: (log_ns, u or None, torque, force)} of the recorded commands, and notes on pairing.
+
+    Rotor thrusts have no header: the k-th `cmd_rotor_thrusts` is the one published with the k-th
+    `cmd_wrench` (the tracker sends them together), so they are paired by order when the counts agree.
+    """
+    notes = []
+    rotors = None
+    if flight.system_name == "quadrotor":
+        if len(flight.rotors) == len(flight.wrench):
+            rotors = [u for _, u in flight.rotors]
+        else:
+            notes.append(f"{len(flight.rotors)} rotor messages for {len(flight.wrench)} wrenches: rotors not compared")
+    out, duplicates = {}, 0
+    for k, (log_ns, stamp, torque, force) in enumerate(flight.wrench):
+        if stamp in out:
+            duplicates += 1  # e.g. a failsafe tick at an odometry stamp: keep the first (the answer)
+            continue
+        if flight.system_name == "quadrotor":
+            u = rotors[k] if rotors is not None else None
+        elif flight.system_name == "particle":
+            u = force
+        else:
+            u = np.concatenate([torque, force])
+        out[stamp] = (log_ns, u, torque, force)
+    return out, duplicates, notes
+
+
+def _stats(diff) -> dict:
+    diff = np.abs(np.asarray(diff, np.float64))
+    return {"max_abs": float(diff.max()) if diff.size else float("nan"),
+            "rms": float(np.sqrt(np.mean(diff ** 2))) if diff.size else float("nan")}
+
+
+def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
+    """Per-channel max / RMS |recomputed - recorded| over commands paired by stamp; and the series."""
+    recorded, duplicates, notes = recorded_commands(flight)
+    u_names = (WRENCH_CHANNELS[3:] if system.name == "particle" else WRENCH_CHANNELS if system.name == "astrobee"
+               else tuple(f"rotor_{i}" for i in range(system.u_lower.shape[0])))
+    rows = {"t": [], "rec_u": [], "new_u": [], "rec_w": [], "new_w": []}
+    modes: dict[str, int] = {}
+    unanswered_recorded = unanswered_new = 0
+    odom_stamps = set()
+    for odom, cmd in recomputed:
+        odom_stamps.add(odom.stamp_ns)
+        rec = recorded.get(odom.stamp_ns)
+        if cmd is None or rec is None:
+            unanswered_new += cmd is not None and rec is None
+            unanswered_recorded += cmd is None and rec is not None
+            continue
+        modes[cmd.mode] = modes.get(cmd.mode, 0) + 1
+        rows["t"].append(odom.stamp)
+        rows["rec_w"].append(np.concatenate([rec[2], rec[3]]))
+        rows["new_w"].append(np.concatenate([cmd.torque, cmd.force]))
+        if rec[1] is not None:
+            rows["rec_u"].append(rec[1])
+            rows["new_u"].append(cmd.u)
+    series = {k: np.asarray(v, np.float64) for k, v in rows.items()}
+    channels = {}
+    if len(series["new_u"]):
+        for j, name in enumerate(u_names):
+            channels[name] = {**_stats(series["new_u"][:, j] - series["rec_u"][:, j]),
+                              "recorded_max_abs": float(np.abs(series["rec_u"][:, j]).max())}
+    if len(series["new_w"]):
+        for j, name in enumerate(WRENCH_CHANNELS):
+            if name in channels:
+                continue  # the particle's/astrobee's u is the wrench itself
+            channels[f"wrench.{name}" if system.name == "quadrotor" else name] = {
+                **_stats(series["new_w"][:, j] - series["rec_w"][:, j]),
+                "recorded_max_abs": float(np.abs(series["rec_w"][:, j]).max())}
+    u_diff = (series["new_u"] - series["rec_u"]) if len(series["new_u"]) else np.zeros((0,))
+    report = {
+        "compared": len(series["t"]),
+        "recorded": len(flight.wrench),
+        "odometry": len(recomputed),
+        "recorded_without_recomputed": unanswered_recorded,  # the node answered, TrackerCore rejected
+        "recomputed_without_recorded": unanswered_new,  # TrackerCore answered, nothing on the wire
+        "recorded_not_answering_odometry": sum(1 for s in recorded if s not in odom_stamps),  # failsafe ticks
+        "duplicate_stamps": duplicates,
+        "actuator_channels": list(u_names),
+        "actuator": _stats(u_diff),
+        "channels": channels,
+        "modes": modes,
+        "notes": notes,
+    }
+    return report, {**series, "u_names": u_names}
+
+
+def tracking_errors(system, flight: RecordedFlight):
+    """(times, x, x_d) over the odometry inside the (last) reference's span, as closed_loop computes them."""
+    from .ros.bag import Flight
+    from .ros.closed_loop import flight_errors
+
+    return flight_errors(system, Flight(odometry=[o for _, o in flight.odometry], reference=flight.references[-1][1]))
+
+
+def _evaluate_schema(d: dict) -> dict:
+    """One trajectory in `eqtrack evaluate`'s {field: {mean, std}} form; null where undefined."""
+    return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in d.items()}
+
+
+def latency(flight: RecordedFlight, recorded) -> dict:
+    """The tracker's own odom->command latency (diagnostics, last window and worst), and recorder log delay."""
+    keys = ("p50", "p99", "max")
+    diag = [d for d in flight.diagnostics if "latency_ms.p50" in d]
+    out = {"tracker_ms": None, "tracker_max_ms_over_flight": None, "diagnostics": len(diag)}
+    if diag:
+        out["tracker_ms"] = {k: float(diag[-1][f"latency_ms.{k}"]) for k in keys}
+        out["tracker_max_ms_over_flight"] = max(float(d["latency_ms.max"]) for d in diag)
+    delays = [(recorded[o.stamp_ns][0] - t) * 1e-6 for t, o in flight.odometry if o.stamp_ns in recorded]
+    if delays:
+        d = np.asarray(delays)
+        out["log_delay_ms"] = {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)),
+                               "max": float(d.max())}
+    return out
+
+
+def replay_offline(path, policy: str = "", controller: str = "", namespace: str | None = None,
+                   system_name: str = "", recover: bool = False, plots: str = ""):
+    """The offline replay report (a JSON-ready dict) for one bag."""
+    from .metrics import trajectory_rms
+
+    bag = open_bag(path, recover=recover)
+    flight = load_flight(bag, namespace, system_name)
+    system, ctrl, described = flight_controller(flight, policy, controller)
+    recomputed, core = recompute(system, ctrl, flight)
+    commands, series = compare(system, flight, recomputed)
+    times, x, x_d = tracking_errors(system, flight)
+    rms = trajectory_rms(system, times, x, x_d)
+    recorded, _, _ = recorded_commands(flight)
+    report = {
+        "bag": str(bag.path),
+        "system": system.name,
+        "namespace": flight.namespace or "/",
+        "controller_recorded": flight.controller_name or None,
+        "controller": described,
+        "recovered": bag.warning,
+        "messages": flight.counts,
+        "commands": commands,
+        "trajectories": 1,
+        "seeds": 1,
+        "rms": _evaluate_schema(rms["rms"]),
+        "rms_settled": _evaluate_schema(rms["rms_settled"]),
+        "latency_ms": latency(flight, recorded),
+        "rejected_offline": {k: v for k, v in core.counters.rejected.items() if v},
+    }
+    if plots:
+        report["plots"] = write_plots(system, series, times, x, x_d, Path(plots), bag.path.name)
+    return report
+
+
+def write_plots(system, series, times, x, x_d, out: Path, stem: str) -> list[str]:
+    """Recorded vs recomputed commands per channel, and the recorded tracking error over time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import squared_errors
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    t = series["t"]
+    use_u = len(series["new_u"]) > 0
+    rec = series["rec_u"] if use_u else series["rec_w"]
+    new = series["new_u"] if use_u else series["new_w"]
+    names = series["u_names"] if use_u else WRENCH_CHANNELS
+    fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.6 * len(names) + 0.8), sharex=True, squeeze=False)
+    for j, (ax, name) in enumerate(zip(axes[:, 0], names)):
+        ax.plot(t, rec[:, j], lw=2.2, alpha=0.5, label="recorded")
+        ax.plot(t, new[:, j], lw=0.9, ls="--", label="recomputed")
+        ax.set_ylabel(name, fontsize=8)
+    axes[0, 0].legend(fontsize=8, loc="upper right")
+    axes[-1, 0].set_xlabel("odometry stamp [s]")
+    fig.suptitle(f"{stem}: {system.name} commands, recorded vs recomputed")
+    fig.tight_layout()
+    p = out / f"{stem}_commands.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(str(p))
+
+    sq = squared_errors(system, x, x_d)
+    fig, axes = plt.subplots(len(sq), 1, figsize=(8, 1.8 * len(sq) + 0.8), sharex=True, squeeze=False)
+    for ax, (k, v) in zip(axes[:, 0], sq.items()):
+        ax.plot(times, np.sqrt(v), lw=1.0)
+        ax.set_ylabel(k, fontsize=8)
+    axes[-1, 0].set_xlabel("odometry stamp [s]")
+    fig.suptitle(f"{stem}: {system.name} tracking error (recorded flight)")
+    fig.tight_layout()
+    p = out / f"{stem}_tracking_error.png"
+    fig.savefig(p, dpi=100)
+    plt.close(fig)
+    paths.append(str(p))
+    return paths
+
+
+def format_report(r: dict) -> str:
+    """A short human summary of the offline replay report."""
+    c = r["commands"]
+    lines = [f"{r['bag']}: {r['system']} ({r['namespace']}), recorded controller {r['controller_recorded']}, "
+             f"recomputed with {r['controller']}"]
+    if r["recovered"]:
+        lines.append(f"  recovered: {r['recovered']}")
+    lines.append(f"  commands: {c['compared']} compared of {c['recorded']} recorded / {c['odometry']} odometry; "
+                 f"actuator max |diff| {c['actuator']['max_abs']:.3g}, RMS {c['actuator']['rms']:.3g}")
+    for name, s in c["channels"].items():
+        lines.append(f"    {name:18s} max {s['max_abs']:.3g}  rms {s['rms']:.3g}  (recorded |max| {s['recorded_max_abs']:.3g})")
+    for k in ("recorded_without_recomputed", "recomputed_without_recorded", "recorded_not_answering_odometry",
+              "duplicate_stamps"):
+        if c[k]:
+            lines.append(f"    {k}: {c[k]}")
+    for note in c["notes"]:
+        lines.append(f"    note: {note}")
+    cells = ", ".join(f"{k} {v['mean']:.4g}" for k, v in r["rms"].items() if v["mean"] is not None)
+    lines.append(f"  tracking RMS (full horizon): {cells}")
+    lat = r["latency_ms"]
+    if lat["tracker_ms"]:
+        lines.append("  tracker latency ms: " + ", ".join(f"{k} {v:.3f}" for k, v in lat["tracker_ms"].items())
+                     + f" (worst over flight {lat['tracker_max_ms_over_flight']:.3f})")
+    return "\n".join(lines)
