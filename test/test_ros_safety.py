@@ -1,0 +1,176 @@
+"""Input safety of the real tracker node over DDS: bad odometry, stale odometry, bad references.
+
+One tracker process (quadrotor, geometric baseline: the checks concern the node's input handling, not
+the policy) and this test process as the odometry/reference source. Every command seen on the wire must
+be finite and within the rotor limits; the failsafe (hover thrust) must engage within one control period
+of the stale timeout and release on fresh odometry; diagnostics must say why.
+"""
+
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+from ros_testing import BIN, ros_env, use_domain
+
+pytestmark = pytest.mark.slow
+
+STALE = 0.3  # s
+
+
+@pytest.fixture(scope="module")
+def graph():
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    env = ros_env()
+    use_domain(env)
+    tracker = subprocess.Popen(
+        [str(BIN / "tracker"), "--ros-args", "-p", "system:=quadrotor", "-p", "controller:=geometric",
+         "-p", f"stale_timeout:={STALE}", "-p", "diagnostics_period:=0.05"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    rclpy.init()
+    node = rclpy.create_node("safety_test")
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    g = {"node": node, "wrench": [], "rotors": [], "diag": [], "tracker": tracker}
+    g["pub_odom"] = node.create_publisher(Odometry, "odom", reliable)
+    g["pub_ref"] = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
+    node.create_subscription(WrenchStamped, "cmd_wrench", lambda m: g["wrench"].append((time.time(), m)), reliable)
+    node.create_subscription(Float64MultiArray, "cmd_rotor_thrusts", lambda m: g["rotors"].append(m), reliable)
+    node.create_subscription(DiagnosticArray, "diagnostics", lambda m: g["diag"].append(m), reliable)
+    deadline = time.monotonic() + 120
+    while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
+        assert tracker.poll() is None, tracker.stdout.read()
+        assert time.monotonic() < deadline, "tracker did not come up"
+        rclpy.spin_once(node, timeout_sec=0.1)
+    yield g
+    tracker.send_signal(signal.SIGINT)
+    out, _ = tracker.communicate(timeout=30)
+    node.destroy_node()
+    rclpy.shutdown()
+    assert tracker.returncode == 0, out
+
+
+def spin(g, seconds):
+    import rclpy
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        rclpy.spin_once(g["node"], timeout_sec=0.005)
+
+
+def diag_values(g):
+    st = g["diag"][-1].status[0]
+    return st, {kv.key: kv.value for kv in st.values}
+
+
+def wait_diag(g, pred, seconds=5.0):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        spin(g, 0.05)
+        if g["diag"] and pred(*diag_values(g)):
+            return diag_values(g)
+    return diag_values(g)
+
+
+def test_input_safety(graph):
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import ReferenceTrajectory, planned_trajectory
+    from eqtrack_ros.systems import make_system
+
+    g = graph
+    system = make_system("quadrotor")
+    dt, dt_ns = system.dt, int(round(system.dt * 1e9))
+    traj = planned_trajectory(system, seed=0, duration=20.0)
+    g["pub_ref"].publish(convert.reference_msg(traj))
+    st, kv = wait_diag(g, lambda st, kv: kv["reference"] == f"{len(traj.times)} points", 120.0)
+    assert kv["reference"] == f"{len(traj.times)} points" and kv["mode"] == "waiting"
+
+    def send(k, **bad):
+        fields = dict(position=traj.positions[k], orientation=traj.orientations[k], angular=traj.angular[k],
+                      linear=traj.linear[k])
+        fields.update(bad)
+        t_pub = time.time()
+        g["pub_odom"].publish(convert.odometry_msg(k * dt_ns, **fields))
+        spin(g, dt)
+        return t_pub
+
+    stamps = lambda: [convert.time_ns(m.header.stamp) for _, m in g["wrench"]]  # noqa: E731
+    k = 0
+
+    def keep_flying(pred, seconds=10.0):
+        """Send good odometry every period (never stale) until the diagnostics satisfy pred."""
+        nonlocal k
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            send(k)
+            k += 1
+            if g["diag"] and pred(*diag_values(g)):
+                break
+        return diag_values(g)
+
+    for k in range(20):
+        send(k)
+    k = 20
+    keep_flying(lambda st, kv: int(kv["commands"]) >= 20)
+    assert set(j * dt_ns for j in range(20)) <= set(stamps()), "every good odometry sample is answered"
+
+    # bad odometry: NaN, zero quaternion, out-of-order stamp -> no command answers them
+    send(k, position=np.array([np.nan, 0.0, 0.0]))
+    send(k + 1, orientation=np.zeros(4))
+    nan_stamp, zero_q_stamp = k * dt_ns, (k + 1) * dt_ns
+    send(5, linear=np.array([9.0, 9.0, 9.0]))
+    k += 2
+    # bad references: decreasing times, empty -> rejected, the previous one kept
+    d = traj.__dict__
+    g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**{**d, "times": traj.times[::-1].copy()})))
+    empty = {key: (v[:0] if isinstance(v, np.ndarray) else v) for key, v in d.items()}
+    g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**empty)))
+    st, kv = keep_flying(lambda st, kv: int(kv["rejected.reference_empty"]) >= 1
+                         and int(kv["rejected.reference_times"]) >= 1)
+    assert nan_stamp not in stamps() and zero_q_stamp not in stamps()
+    assert stamps().count(5 * dt_ns) == 1  # answered once, when it was in order
+    assert int(kv["rejected.non_finite"]) == 1 and int(kv["rejected.quaternion_norm"]) == 1
+    assert int(kv["rejected.out_of_order"]) == 1
+    assert int(kv["rejected.reference_times"]) == 1 and int(kv["rejected.reference_empty"]) == 1
+    assert kv["mode"] == "tracking" and kv["reference"] == f"{len(traj.times)} points"
+    assert "inputs rejected" in st.message
+    episodes = int(kv["failsafe_count"])
+
+    # stale odometry (the source pauses): failsafe within one period of the timeout, then recovery
+    n_cmd = len(g["wrench"])
+    last_sent = send(k)
+    spin(g, STALE + 0.5)
+    fresh = g["wrench"][n_cmd:]
+    failsafe = [(t, m) for t, m in fresh if convert.time_ns(m.header.stamp) != k * dt_ns]
+    assert failsafe, "no failsafe command while odometry was stale"
+    first_stamp = convert.time_ns(failsafe[0][1].header.stamp) * 1e-9  # tracker clock (system time)
+    # the tracker's own clock at the failsafe publication: timeout + at most one period (+ 50 ms for the
+    # last odometry to travel and be handled)
+    assert STALE <= first_stamp - last_sent <= STALE + dt + 0.05, first_stamp - last_sent
+    hover = np.full(4, system.hover_thrust)
+    rotors = [np.asarray(m.data) for m in g["rotors"]]
+    assert any(np.allclose(r, hover, rtol=1e-5) for r in rotors[-5:])
+    st, kv = wait_diag(g, lambda st, kv: kv["mode"] == "failsafe")
+    assert kv["mode"] == "failsafe" and st.level == st.ERROR and "stale" in st.message
+    k += 1
+    st, kv = keep_flying(lambda st, kv: kv["mode"] == "tracking")
+    assert kv["mode"] == "tracking" and int(kv["failsafe_count"]) == episodes + 1
+    assert (k - 1) * dt_ns in stamps()
+
+    # everything on the wire: finite, rotor thrusts within [0, 3] N
+    rotors = [np.asarray(m.data) for m in g["rotors"]]
+    assert len(rotors) > 40 and len(g["wrench"]) > 40
+    lo, hi = np.asarray(system.u_lower), np.asarray(system.u_upper)
+    for r in rotors:
+        assert r.shape == (4,) and np.all(np.isfinite(r)) and np.all(r >= lo) and np.all(r <= hi), r
+    for _, m in g["wrench"]:
+        w = m.wrench
+        assert np.all(np.isfinite([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]))
