@@ -15,7 +15,7 @@ RUNS=${RUNS:-runs/policies}
 declare -A STEPS=(
   [particle]=${PARTICLE_STEPS:-2000000}
   [astrobee]=${ASTROBEE_STEPS:-3000000}
-  [quadrotor]=${QUADROTOR_STEPS:-3000000}
+  [quadrotor]=${QUADROTOR_STEPS:-8000000}
 )
 SYSTEMS=${SYSTEMS:-particle astrobee quadrotor}
 for system in $SYSTEMS; do

@@ -1,5 +1,5 @@
 # PPO for the astrobee tracking MDP; used unchanged for both astrobee variants.
-total_steps: 2000000
+total_steps: 3000000
 num_envs: 256
 num_steps: 32
 update_epochs: 8

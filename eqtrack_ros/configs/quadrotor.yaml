@@ -1,5 +1,5 @@
 # PPO for the quadrotor tracking MDP; used unchanged for both quadrotor variants.
-total_steps: 2000000
+total_steps: 8000000
 num_envs: 256
 num_steps: 32
 update_epochs: 8
@@ -16,10 +16,10 @@ adam_eps: 1.0e-5
 actor_hidden: [64, 64, 64]
 critic_hidden: [64, 64, 64]
 activation: tanh
-init_log_std: -0.5
+init_log_std: -1.5
 obs_clip: 10.0
 reward_scale: 0.1
-return_threshold: 200.0
+return_threshold: 50.0
 normalize_observations: true
 bootstrap_truncation: true
 clip_value: false
