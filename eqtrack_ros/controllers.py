@@ -26,9 +26,10 @@ on what matters most.
 
 Gains are natural frequencies (rad/s) and damping ratios, multiplied by the mass / inertia, so they
 read the same on every system. How they were chosen: a grid search (`bench/tune_controllers.py`) on
-Lissajous references from a *tuning* seed (not the evaluation seed), minimising the full-horizon
-position RMS with the rotation RMS as a tie-break; the grids and the winners are in BENCHMARKS.md,
-section "Evaluation". All commands end in `system.clip`, the one place limits are enforced.
+Lissajous references from a *tuning* seed (1000; evaluation uses seed 0), all gain sets in one vmapped
+rollout: among the gain sets within 5 % of the lowest full-horizon position RMS, the one with the lowest
+sum of the other Table I columns (each normalised by its best on the grid). The grids and the results are
+in BENCHMARKS.md, section "Evaluation". All commands end in `system.clip`, the one place limits are enforced.
 """
 
 from __future__ import annotations
@@ -70,11 +71,12 @@ class Gains:
         return 2.0 * self.zeta_R * self.omega_R
 
 
-# Chosen by bench/tune_controllers.py (tuning seed 1000, 10 trajectories, 40 s; see BENCHMARKS.md).
+# Chosen by bench/tune_controllers.py (tuning seed 1000, 10 references x 100 s, the evaluation protocol
+# otherwise; grids, rule and results in BENCHMARKS.md "Evaluation").
 DEFAULT_GAINS: dict[tuple[str, str], Gains] = {
-    ("particle", "pd"): Gains(omega_p=1.0, zeta_p=1.0),
-    ("astrobee", "geometric"): Gains(omega_p=0.3, zeta_p=1.0, omega_R=1.0, zeta_R=1.0),
-    ("quadrotor", "geometric"): Gains(omega_p=2.0, zeta_p=1.0, omega_R=12.0, zeta_R=1.0),
+    ("particle", "pd"): Gains(omega_p=3.0, zeta_p=1.0),
+    ("astrobee", "geometric"): Gains(omega_p=1.2, zeta_p=1.0, omega_R=1.0, zeta_R=1.0),
+    ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=12.0, zeta_R=1.0),
 }
 
 

@@ -46,8 +46,8 @@ header naming the columns (any order); every later line is one sample:
     ax, ay, az   acceleration, world frame [m/s^2] (only together with vx, vy, vz)    (optional)
 
 The particle takes no attitude columns. Without velocities the position is fitted by a quintic smoothing
-spline (scipy splrep, k = 5, s = smoothing * n with `smoothing` in m^2, default 1e-8: effectively
-interpolating) whose derivatives up to snap are continuous; with velocities (and accelerations) a
+spline (scipy splrep, k = 5, s = smoothing * n with `smoothing` in m^2 per sample, default 1e-10, i.e.
+(10 um)^2: effectively interpolating a planned trajectory) whose derivatives up to snap are continuous; with velocities (and accelerations) a
 piecewise Hermite polynomial (cubic, or quintic with accelerations) matches them exactly at the samples.
 Attitude columns are always fitted by the quintic spline (quaternions sign-aligned first, renormalised
 when evaluated; yaw unwrapped). A malformed file raises `ReferenceFileError` naming the line and column;
@@ -71,6 +71,7 @@ from __future__ import annotations
 import csv
 import math
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -82,6 +83,11 @@ from .systems import PointMassState, RigidBodyState, System
 from .systems.rigid_body import random_rotation
 
 E3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.float32)
+
+
+# Batched quaternion <-> rotation conversions, jitted once per batch size (eager vmaps dispatch op by op).
+_quats_to_rotations = jax.jit(jax.vmap(lie.quat_to_rotation))
+_rotations_to_quats = jax.jit(jax.vmap(lie.rotation_to_quat))
 
 
 class ReferenceFileError(ValueError):
@@ -349,10 +355,9 @@ def lissajous_references(system: System, n: int, seed: int = 0, duration: float 
     `margin`, actuator units) anywhere on [0, duration] (checked every control period) are skipped."""
     key = jax.random.PRNGKey(seed)
     times = jnp.arange(0.0, duration + 1e-6, system.dt, dtype=jnp.float32)
-    draw = jax.jit(jax.vmap(lambda k: sample_lissajous(system, k)))
     chosen, batch = [], max(2 * n, 8)
     for round_ in range(20):
-        refs = draw(jax.random.split(jax.random.fold_in(key, round_), batch))
+        refs = _draw(_Static(system), jax.random.split(jax.random.fold_in(key, round_), batch))
         excess = np.asarray(_batch_excess(refs, times))
         chosen += [index(refs, int(i)) for i in np.flatnonzero(excess <= -margin)]
         if len(chosen) >= n:
@@ -361,6 +366,11 @@ def lissajous_references(system: System, n: int, seed: int = 0, duration: float 
         f"{system.name}: only {len(chosen)} of {n} Lissajous draws were feasible; the profile's reference ranges "
         "exceed the actuator limits"
     )
+
+
+@partial(jax.jit, static_argnums=0)
+def _draw(system: _Static, keys):
+    return jax.vmap(lambda k: sample_lissajous(system.value, k))(keys)
 
 
 @jax.jit
@@ -485,7 +495,7 @@ def _hermite(t, derivs):
     return PiecewisePolynomial(jnp.asarray(pp.x, jnp.float32), jnp.asarray(pp.c, jnp.float32))
 
 
-def load_reference_csv(system: System, path, smoothing: float = 1e-8, check: bool = True) -> Reference:
+def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bool = True) -> Reference:
     """Read a planned trajectory (module docstring: format) into a Reference; checks feasibility by default."""
     path = Path(path)
     header, header_line, data, lines = _read_csv(path)
@@ -547,7 +557,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-8, check: boo
                     q[k] = -q[k]
         if system.name == "quadrotor":
             if has_q:
-                R = np.asarray(jax.vmap(lie.quat_to_rotation)(jnp.asarray(q, jnp.float32)))
+                R = np.asarray(_quats_to_rotations(jnp.asarray(q, jnp.float32)))
                 yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
             else:
                 yaw = data[:, col["yaw"]] if has_yaw else np.zeros_like(t)
@@ -584,7 +594,7 @@ def save_reference_csv(ref: Reference, path, times) -> None:
         R, vb, w = np.asarray(x.R), np.asarray(x.v), np.asarray(x.w)
         v = np.einsum("kij,kj->ki", R, vb)
         a = np.einsum("kij,kj->ki", R, np.asarray(xdot[:, 3:]) + np.cross(w, vb))
-        q = np.asarray(jax.vmap(lie.rotation_to_quat)(x.R))
+        q = np.asarray(_rotations_to_quats(x.R))
         for i, n in enumerate(_QUAT):
             cols[n] = q[:, i]
     r = np.asarray(x.r)
@@ -651,7 +661,7 @@ class SampledReference:
         if rotations is not None:
             R = np.asarray(rotations, dtype=np.float32).reshape(K, 3, 3)
         elif quaternions is not None:
-            R = np.asarray(jax.vmap(lie.quat_to_rotation)(jnp.asarray(quaternions, jnp.float32).reshape(K, 4)))
+            R = np.asarray(_quats_to_rotations(jnp.asarray(quaternions, jnp.float32).reshape(K, 4)))
         else:
             R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         tw = np.zeros((K, 6), np.float32) if twists is None else np.asarray(twists, np.float32).reshape(K, 6)
@@ -677,7 +687,7 @@ class SampledReference:
         return {
             "times": np.asarray(self.times),
             "positions": np.asarray(self.r),
-            "quaternions": np.asarray(jax.vmap(lie.rotation_to_quat)(self.R)),
+            "quaternions": np.asarray(_rotations_to_quats(self.R)),
             "twists": np.asarray(jnp.concatenate([self.w, self.v], axis=1)),
             "twist_rates": np.asarray(jnp.concatenate([self.w_dot, self.v_dot], axis=1)),
         }

@@ -1,0 +1,103 @@
+"""`eqtrack evaluate` (zero-shot tracking on planned references) and `eqtrack report` (RESULTS.md)."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _print_summary(out: dict) -> None:
+    from ..evaluate import FIELDS, LABELS
+
+    present = [k for k in FIELDS if k in out["rms"]]
+    print(f"{out['system']} / {out['controller']}: {out['trajectories']} trajectories x {out['seeds']} seed(s), "
+          f"{out['protocol']['duration_s']:.0f} s, diverged {out['diverged']}")
+    for label, key in (("full horizon", "rms"), (f"t >= {out['protocol']['settle_s']:g} s", "rms_settled")):
+        cells = ", ".join(f"{LABELS[k]} {out[key][k]['mean']:.4g} ± {out[key][k]['std']:.2g}" for k in present)
+        print(f"  RMS {label}: {cells}")
+
+
+def _cmd_evaluate(args) -> int:
+    from .. import evaluate
+    from ..config import ConfigError
+    from ..policy import default_policy_path
+    from ..systems import make_system
+
+    system = make_system(args.system, args.profile)
+    if args.controller and (args.variant or args.policy or args.seeds_dir):
+        raise ConfigError("give either --controller or --variant/--policy/--seeds-dir, not both")
+    if not args.controller and not (args.variant or args.policy or args.seeds_dir):
+        raise ConfigError("need --controller NAME or --variant V [--policy FILE | --seeds-dir DIR]")
+    if args.policy and args.seeds_dir:
+        raise ConfigError("give either --policy or --seeds-dir, not both")
+    common = dict(n=args.trajectories, duration=args.duration, seed=args.seed, reference_file=args.reference_file,
+                  initial_scale=args.initial_scale)
+    t0 = time.perf_counter()
+    if args.controller:
+        from ..controllers import make_controller
+
+        ev = evaluate.evaluate_controller(make_controller(system, args.controller), **common)
+    else:
+        if args.seeds_dir:
+            paths = evaluate.seed_policy_paths(args.seeds_dir)
+        else:
+            paths = [Path(args.policy) if args.policy else default_policy_path(system.name, args.variant)]
+        ev = evaluate.evaluate_policies(system, paths, variant=args.variant, **common)
+    ev.info["wall_s"] = time.perf_counter() - t0
+    out = evaluate.write_json(ev, args.json) if args.json else ev.summary()
+    _print_summary(out)
+    if args.plots:
+        path = evaluate.plot_errors(ev, Path(args.plots) / f"{system.name}_{ev.controller.replace(':', '_').replace('/', '_')}.png")
+        print(f"  plot: {path}")
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .. import report
+
+    text = report.build_report(
+        out=Path(args.out),
+        figures=Path(args.figures),
+        runs=Path(args.runs) if args.runs else None,
+        n=args.trajectories,
+        duration=args.duration,
+        seed=args.seed,
+        systems=args.system or None,
+        log=lambda msg: print(msg, file=sys.stderr, flush=True),
+    )
+    print(f"wrote {args.out} ({len(text.splitlines())} lines)")
+    return 0
+
+
+def _common(p) -> None:
+    p.add_argument("--trajectories", type=int, default=20, help="number of planned references (default 20)")
+    p.add_argument("--duration", type=float, default=100.0, help="seconds per rollout (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="reference + initial-state seed (default 0)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("evaluate", help="zero-shot tracking RMS of a policy (over seeds) or an analytic controller")
+    p.add_argument("--system", required=True, help="particle | astrobee | quadrotor")
+    p.add_argument("--variant", help="policy variant (default policy file: policies/<system>/<variant>.json)")
+    p.add_argument("--policy", help="one policy file (.json/.npz/stem)")
+    p.add_argument("--seeds-dir", help="directory of per-seed policies (seed_<k>.json, as `eqtrack train` writes)")
+    p.add_argument("--controller", help="analytic controller: particle pd | astrobee geometric | quadrotor geometric")
+    p.add_argument("--reference-file", help="CSV reference (see references.py) instead of Lissajous references")
+    p.add_argument("--initial-scale", type=float, default=1.0,
+                   help="scale of the initial offsets from the reference start (1 = the profile's training offsets)")
+    p.add_argument("--profile", help="profile YAML instead of the shipped one")
+    _common(p)
+    p.add_argument("--json", help="write the summary JSON here")
+    p.add_argument("--plots", help="write error-vs-time plots into this directory")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("report", help="regenerate RESULTS.md: Table I (ours vs the paper), Fig. 1 panels, error plots")
+    p.add_argument("--out", default="RESULTS.md")
+    p.add_argument("--figures", default="results", help="where PNGs and per-row JSON go (default results/)")
+    p.add_argument("--runs", help="training output root with <system>/<variant>/seed_<k>.json (default: "
+                                  "policies/<system>/<variant>/ if present, else the shipped best-seed policy)")
+    p.add_argument("--system", action="append", help="only these systems (repeatable)")
+    _common(p)
+    p.set_defaults(func=_cmd_report)

@@ -1,0 +1,358 @@
+"""Zero-shot evaluation on planned references: batched rollouts, RMS metrics (Table I), error plots.
+
+Protocol (`evaluate`):
+* references: N Lissajous references from `references.lissajous_references(system, N, seed)` (the same
+  N for every controller given the seed), or N copies of one reference file;
+* initial state: x_0 = system.perturb(key_i, x_d(0)) -- the profile's `initial` offsets, the same as in
+  training: position N(0, s_r^2) per axis, attitude R_d exp(N(0, s_R^2 I)), twist offsets N(0, s^2);
+  key_i = fold_in(PRNGKey(seed + 1), i), so every controller starts from the same states;
+* closed loop for `duration` s at the control period dt: u_k = controller(s_k), s_k = (x_k, x_d(t_k), u_d(t_k), k),
+  x_{k+1} = system.step(x_k, u_k); the reference is the planned one (not re-integrated). No early
+  termination: a diverging run keeps its (large) errors, and `diverged` counts runs whose position error
+  ever exceeded the profile's termination bound;
+* errors per sample t_k (k = 0 .. T-1): |r - r_d| [cm], |V - V_d| [cm/s] with V = R v the world-frame
+  velocity, rotation angle |log(R^T R_d)| [rad], |omega - omega_d| [rad/s] (body rates) -- the definitions of
+  metrics.py;
+* RMS per trajectory over the full horizon and over t >= 10 s ("settled");
+* Table I aggregation: per training seed, the RMS over its trajectories (sqrt of the mean of the
+  per-trajectory mean squares), then mean and std (population, ddof = 0) over seeds. An analytic
+  controller is one "seed" (std 0).
+Rollouts are one jitted program: lax.scan over time of vmap over seeds of vmap over trajectories.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import lie, references
+from .systems import System
+from .tracking import TrackingState
+
+SETTLE_S = 10.0
+FIELDS = ("position_cm", "velocity_cm_s", "rotation_rad", "angular_velocity_rad_s")
+LABELS = {
+    "position_cm": "r [cm]",
+    "velocity_cm_s": "v [cm/s]",
+    "rotation_rad": "R [rad]",
+    "angular_velocity_rad_s": "ω [rad/s]",
+}
+
+
+def fields_for(system: System) -> tuple[str, ...]:
+    return FIELDS[:2] if system.name == "particle" else FIELDS
+
+
+def squared_errors(system: System, x, x_d) -> dict:
+    """Squared tracking errors of one sample (jax): position [cm^2], velocity [(cm/s)^2], rotation, angular velocity."""
+    out = {
+        "position_cm": jnp.sum((100.0 * (system.position(x) - system.position(x_d))) ** 2),
+        "velocity_cm_s": jnp.sum((100.0 * (system.world_velocity(x) - system.world_velocity(x_d))) ** 2),
+    }
+    if system.name != "particle":
+        out["rotation_rad"] = lie.so3_angle(x.R.T @ x_d.R) ** 2
+        out["angular_velocity_rad_s"] = jnp.sum((x.w - x_d.w) ** 2)
+    return out
+
+
+def rms(sq, axis=-1):
+    """Root of the mean of squared errors along `axis`."""
+    return np.sqrt(np.mean(np.asarray(sq, np.float64), axis=axis))
+
+
+@dataclass
+class Evaluation:
+    """Squared errors sq[field] of shape (seeds, trajectories, T) on times (T,), plus what produced them."""
+
+    system: System
+    controller: str
+    seeds: list
+    times: np.ndarray
+    sq: dict
+    max_position_error_m: np.ndarray  # (seeds, trajectories)
+    settle_s: float = SETTLE_S
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_seeds(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def n_trajectories(self) -> int:
+        return next(iter(self.sq.values())).shape[1]
+
+    def _mask(self, settled: bool):
+        return self.times >= self.times[0] + self.settle_s if settled else np.ones_like(self.times, bool)
+
+    def trajectory_rms(self, settled: bool = False) -> dict:
+        """{field: (seeds, trajectories)} RMS over time."""
+        m = self._mask(settled)
+        return {k: rms(v[..., m]) for k, v in self.sq.items()}
+
+    def seed_rms(self, settled: bool = False) -> dict:
+        """{field: (seeds,)}: RMS over each seed's trajectories (and time)."""
+        m = self._mask(settled)
+        return {k: rms(v[..., m].reshape(v.shape[0], -1)) for k, v in self.sq.items()}
+
+    def aggregate(self, settled: bool = False) -> dict:
+        """Table I: {field: {mean, std}} over seeds."""
+        return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in self.seed_rms(settled).items()}
+
+    def best_seed(self) -> int:
+        return int(np.argmin(self.seed_rms()["position_cm"]))
+
+    def summary(self) -> dict:
+        """The documented JSON object (plus per-seed values and the protocol)."""
+        bound = self.system.profile.termination.max_position_error
+        return {
+            "system": self.system.name,
+            "controller": self.controller,
+            "trajectories": self.n_trajectories,
+            "seeds": self.n_seeds,
+            "rms": self.aggregate(False),
+            "rms_settled": self.aggregate(True),
+            "per_seed": {
+                "seeds": [str(s) for s in self.seeds],
+                "rms": {k: v.tolist() for k, v in self.seed_rms(False).items()},
+                "rms_settled": {k: v.tolist() for k, v in self.seed_rms(True).items()},
+            },
+            "diverged": int(np.sum(self.max_position_error_m > bound)),
+            "protocol": {
+                "duration_s": float(self.times[-1] - self.times[0] + self.system.dt),
+                "dt_s": float(self.system.dt),
+                "settle_s": self.settle_s,
+                **self.info,
+            },
+        }
+
+
+# ------------------------------------------------------------------------------------------------
+# Rollouts.
+# ------------------------------------------------------------------------------------------------
+
+
+def scaled_offsets(system: System, scale: float) -> System:
+    """The same system with every `initial.*_offset_std` multiplied by `scale` (for x_0 sampling only)."""
+    if scale == 1.0:
+        return system
+    ini = system.profile.initial
+    changes = {f.name: getattr(ini, f.name) * scale for f in dataclasses.fields(ini) if f.name.endswith("_offset_std")}
+    profile = dataclasses.replace(system.profile, initial=dataclasses.replace(ini, **changes))
+    return type(system)(profile)
+
+
+def initial_states(system: System, x_d0, seed: int, scale: float = 1.0):
+    """x_0 per trajectory: system.perturb around x_d(0) (offsets x `scale`), key fold_in(PRNGKey(seed + 1), i)."""
+    n = jax.tree_util.tree_leaves(x_d0)[0].shape[0]
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed + 1), i))(jnp.arange(n))
+    return jax.vmap(scaled_offsets(system, scale).perturb)(keys, x_d0)
+
+
+def rollout(system: System, command, params, refs, x0, steps: int):
+    """Closed loop of `command(params, s) -> u` for `steps` periods.
+
+    params: pytree with a leading seed axis S (or None for one parameter-free controller, S = 1);
+    refs: batched Reference (N); x0: batched state (N). Returns ({field: (S, N, T)}, max |r - r_d| (S, N))."""
+    dt = system.dt
+    times = jnp.arange(steps, dtype=jnp.float32) * dt
+    seeded = params is not None
+
+    def program(params, refs, x0):
+        # Planned reference at every sample, shared by all seeds: (N, T, ...).
+        x_d, u_d = jax.vmap(lambda r: jax.vmap(r.sample)(times))(refs)
+        x_d_t = jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), x_d)  # (T, N, ...)
+        u_d_t = jnp.swapaxes(u_d, 0, 1)
+
+        def one(p, x, xd, ud, k):
+            s = TrackingState(x=x, x_d=xd, u_d=ud, t=k)
+            u = command(p, s)
+            return system.step(x, u), squared_errors(system, x, xd)
+
+        per_traj = jax.vmap(one, in_axes=(None, 0, 0, 0, None))
+        per_seed = jax.vmap(per_traj, in_axes=(0, 0, None, None, None))
+
+        def body(x, inp):
+            xd, ud, k = inp
+            x_next, sq = per_seed(params, x, xd, ud, k)
+            return x_next, sq
+
+        S = jax.tree_util.tree_leaves(params)[0].shape[0]
+        xs = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (S,) + a.shape), x0)
+        _, sq = jax.lax.scan(body, xs, (x_d_t, u_d_t, jnp.arange(steps, dtype=jnp.int32)))
+        return {k: jnp.moveaxis(v, 0, -1) for k, v in sq.items()}  # (S, N, T)
+
+    if not seeded:
+        params = jnp.zeros((1,))
+        inner = command
+        command = lambda p, s: inner(None, s)  # noqa: E731
+    sq = jax.jit(program)(params, refs, x0)
+    sq = {k: np.asarray(v) for k, v in sq.items()}
+    return sq, np.sqrt(np.max(sq["position_cm"], axis=-1)) / 100.0
+
+
+def make_references(system: System, n: int, seed: int, duration: float, reference_file=None):
+    """(batched Reference of N, duration actually used, description)."""
+    if reference_file is not None:
+        ref = references.load_reference_csv(system, reference_file)
+        duration = min(duration, float(ref.duration))
+        return references.stack([ref] * n), duration, {"reference": f"file:{Path(reference_file).name}"}
+    refs = references.lissajous_references(system, n, seed=seed, duration=duration)
+    return refs, duration, {"reference": "lissajous", "reference_seed": seed}
+
+
+def run(system: System, name: str, command, params, seeds, n: int = 20, duration: float = 100.0, seed: int = 0,
+        reference_file=None, initial_scale: float = 1.0) -> Evaluation:
+    """Evaluate `command(params, s)` (params stacked over `seeds`, or None) on N references."""
+    refs, duration, info = make_references(system, n, seed, duration, reference_file)
+    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
+    x0 = initial_states(system, x_d0, seed, initial_scale)
+    info["initial_scale"] = initial_scale
+    steps = int(round(duration / system.dt))
+    t0 = time.perf_counter()
+    sq, max_err = rollout(system, command, params, refs, x0, steps)
+    info = {**info, "initial_state": "system.perturb (profile.initial offsets)", "rollout_s": time.perf_counter() - t0}
+    times = np.arange(steps) * system.dt
+    return Evaluation(system, name, list(seeds), times, sq, max_err, info=info)
+
+
+def evaluate_controller(controller, n: int = 20, duration: float = 100.0, seed: int = 0,
+                        reference_file=None, initial_scale: float = 1.0) -> Evaluation:
+    """An analytic (or any parameter-free) Controller as one 'seed'."""
+    return run(controller.system, controller.name, lambda _p, s: controller(s), None, ["-"], n, duration, seed,
+               reference_file, initial_scale)
+
+
+# ------------------------------------------------------------------------------------------------
+# Policies over seeds (weights stacked, one vmapped forward pass: policy.py's own functions).
+# ------------------------------------------------------------------------------------------------
+
+
+def stack_policies(policies):
+    """Stack same-architecture policies' weights along a seed axis -> (params, command(params, s))."""
+    from . import policy as pol
+
+    first = policies[0]
+    for p in policies[1:]:
+        same = (p.variant.key == first.variant.key and p.activation == first.activation
+                and p.obs_clip == first.obs_clip and [w.shape for w, _ in p.layers] == [w.shape for w, _ in first.layers])
+        if not same:
+            raise pol.PolicyError(f"{p.path}: differs from {first.path} in variant or architecture; cannot stack seeds")
+    params = {
+        "layers": [(jnp.stack([p.layers[i][0] for p in policies]), jnp.stack([p.layers[i][1] for p in policies]))
+                   for i in range(len(first.layers))],
+        "mean": jnp.stack([p.obs_mean for p in policies]),
+        "var": jnp.stack([p.obs_var for p in policies]),
+    }
+    variant, clip, act = first.variant, first.obs_clip, first.activation
+
+    def command_for(system):
+        def command(prm, s):
+            obs = pol.normalise_obs(jnp, variant.observe(system, s), prm["mean"], prm["var"], clip)
+            a = pol.mlp(jnp, prm["layers"], obs, act)
+            return system.clip(variant.lift(system, s, a))
+
+        return command
+
+    return params, command_for
+
+
+def seed_policy_paths(directory) -> list[Path]:
+    """The per-seed policies of a training run: DIR/seed_<k>.json (as `eqtrack train` writes), sorted by k;
+    without any, every other DIR/*.json with an .npz beside it (checkpoints excluded)."""
+    from .policy import PolicyError
+
+    d = Path(directory)
+    if not d.is_dir():
+        raise PolicyError(f"{d}: seeds directory not found")
+    seeds = [p for p in d.glob("seed_*.json") if p.with_suffix(".npz").is_file()]
+    if seeds:
+        return sorted(seeds, key=lambda p: (len(p.stem), p.stem))
+    other = sorted(p for p in d.glob("*.json") if p.with_suffix(".npz").is_file() and not p.stem.startswith("checkpoint"))
+    if not other:
+        raise PolicyError(f"{d}: no policy files (seed_<k>.json + .npz) found")
+    return other
+
+
+def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.0, seed: int = 0,
+                      reference_file=None, variant: str | None = None, initial_scale: float = 1.0) -> Evaluation:
+    """Policies (one per training seed) of one variant, rolled out together."""
+    from .policy import PolicyError, load_policy
+
+    policies = [load_policy(p, system) for p in paths]
+    if not policies:
+        raise PolicyError("no policy files to evaluate")
+    if variant is not None:
+        for p in policies:
+            if p.variant.name != variant:
+                raise PolicyError(f"{p.path}: policy is for variant '{p.variant.name}', asked for '{variant}'")
+    params, command_for = stack_policies(policies)
+    labels = [p.metadata.get("training", {}).get("seed", p.path.stem) for p in policies]
+    ev = run(system, f"policy:{policies[0].variant.key}", command_for(system), params, labels, n, duration, seed,
+             reference_file, initial_scale)
+    ev.info["policies"] = [str(p.path) for p in policies]
+    return ev
+
+
+# ------------------------------------------------------------------------------------------------
+# Plots (the paper's Fig. 1 evaluation panels: best seed, mean ± std over trajectories).
+# ------------------------------------------------------------------------------------------------
+
+
+def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
+    """Error vs time for the best seed: mean ± std over trajectories; translational solid, rotational dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = ev.best_seed()
+    rigid = "rotation_rad" in ev.sq
+    fig, axes = plt.subplots(1, 2 if rigid else 1, figsize=(7.0 if rigid else 3.6, 2.4), dpi=80, squeeze=False)
+    groups = [("position_cm", "velocity_cm_s")] + ([("rotation_rad", "angular_velocity_rad_s")] if rigid else [])
+    for ax, group in zip(axes[0], groups):
+        for k, style in zip(group, ("-", "-")):
+            e = np.sqrt(ev.sq[k][s])  # (N, T)
+            mu, sd = e.mean(0), e.std(0)
+            ls = "--" if k in ("rotation_rad", "angular_velocity_rad_s") else style
+            (line,) = ax.plot(ev.times, mu, ls, lw=1.0, label=LABELS[k])
+            ax.fill_between(ev.times, np.maximum(mu - sd, 0), mu + sd, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_xlabel("t [s]")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7, loc="upper right")
+        ax.grid(alpha=0.3)
+    fig.suptitle(title or f"{ev.system.name} / {ev.controller}", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def write_json(ev: Evaluation, path) -> dict:
+    out = ev.summary()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(out, indent=2, allow_nan=True) + "\n")
+    return out
+
+
+def format_row(agg: dict, fields) -> str:
+    """'mean±std' cells in Table I's precision (cm: 1 decimal; rad: 2 decimals)."""
+    cells = []
+    for k in FIELDS:
+        if k not in fields or k not in agg:
+            cells.append("-")
+            continue
+        m, s = agg[k]["mean"], agg[k]["std"]
+        d = 1 if k in ("position_cm", "velocity_cm_s") else 2
+        cells.append("nan" if not math.isfinite(m) else f"{m:.{d}f} ± {s:.{d}f}")
+    return " | ".join(cells)

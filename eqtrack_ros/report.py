@@ -1,0 +1,261 @@
+"""`eqtrack report`: regenerate RESULTS.md -- Table I (ours beside the paper's), Fig. 1 panels, error plots.
+
+Every number in the report is recomputed here from the shipped (or given) policies and the analytic
+controllers, with evaluate.py's protocol; only the paper's published Table I is quoted (PAPER_TABLE_I).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from pathlib import Path
+
+from . import evaluate
+from .controllers import controller_names, make_controller
+from .evaluate import FIELDS
+from .policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path
+from .quotients import FULL_REDUCTION, variant_names
+from .systems import make_system, system_names
+
+# The paper's Table I (mean ± std over 10 training seeds of the RMS over 20 trajectories):
+# (r [cm], v [cm/s], R [rad], omega [rad/s]); None where the paper has "-".
+PAPER_TABLE_I = {
+    ("particle", "baseline"): ((298.3, 1.2), (103.0, 1.1), None, None),
+    ("particle", "r3"): ((10.0, 0.1), (4.8, 0.1), None, None),
+    ("particle", "tr3"): ((9.8, 0.2), (4.3, 0.0), None, None),
+    ("particle", "tr3xr3"): ((8.3, 0.1), (3.9, 0.2), None, None),
+    ("astrobee", "baseline"): ((10.4, 1.0), (6.0, 1.0), (0.75, 0.01), (0.24, 0.02)),
+    ("astrobee", "se3"): ((1.3, 2.7), (3.3, 3.1), (0.37, 0.04), (0.16, 0.06)),
+    ("quadrotor", "baseline"): ((66.3, 3.2), (41.3, 2.5), (0.48, 0.02), (0.25, 0.02)),
+    ("quadrotor", "se2xr"): ((28.4, 4.1), (19.6, 3.1), (0.25, 0.05), (0.12, 0.01)),
+}
+GROUP_NAMES = {
+    "baseline": "Baseline", "r3": "R³", "tr3": "TR³", "tr3xr3": "TR³×R³", "se3": "SE(3)", "se2xr": "SE(2)×R",
+}
+GOAL_PARTICLE_CM = 2.8
+GOAL_RATIO = 1.25
+GOAL_EVAL_S = 60.0
+
+
+def _seed_dir(system: str, variant: str, runs: Path | None) -> Path | None:
+    """Where the per-seed policies of (system, variant) live, if anywhere."""
+    cands = ([runs / system / variant] if runs else []) + [SOURCE_POLICY_DIR / system / variant]
+    for d in cands:
+        if d.is_dir() and any(d.glob("seed_*.json")):
+            return d
+    return None
+
+
+def _curves(system: str, variant: str, runs: Path | None) -> Path | None:
+    cands = ([runs / system / variant / "curves.csv"] if runs else []) + [
+        SOURCE_POLICY_DIR / system / variant / "curves.csv",
+        SOURCE_POLICY_DIR / system / f"{variant}_curves.csv",
+        SOURCE_POLICY_DIR / system / f"{variant}.curves.csv",
+    ]
+    return next((c for c in cands if c.is_file()), None)
+
+
+def _cell(agg, k):
+    if k not in agg:
+        return "-"
+    m, s = agg[k]["mean"], agg[k]["std"]
+    d = 1 if k in ("position_cm", "velocity_cm_s") else 2
+    return "nan" if not math.isfinite(m) else f"{m:.{d}f} ± {s:.{d}f}"
+
+
+def _paper_cell(p, i):
+    v = p[i] if p else None
+    if v is None:
+        return "-"
+    d = 1 if i < 2 else 2
+    return f"{v[0]:.{d}f} ± {v[1]:.{d}f}"
+
+
+def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log):
+    """Evaluate every variant that has policies, and every analytic controller, of one system."""
+    system = make_system(system_name)
+    rows = []
+    for v in variant_names(system_name):
+        d = _seed_dir(system_name, v, runs)
+        try:
+            if d is not None:
+                paths, source = evaluate.seed_policy_paths(d), f"{len(list(d.glob('seed_*.json')))} seeds in {d}"
+            else:
+                p = default_policy_path(system_name, v)
+                if not p.is_file():
+                    rows.append({"kind": "variant", "name": v, "missing": f"no policy ({p} not found)"})
+                    log(f"  {system_name}/{v}: no policy, skipped")
+                    continue
+                paths, source = [p], f"shipped best seed only ({p.name})"
+            t0 = time.perf_counter()
+            ev = evaluate.evaluate_policies(system, paths, n, duration, seed, variant=v)
+            ev.info["wall_s"] = time.perf_counter() - t0
+        except PolicyError as exc:
+            rows.append({"kind": "variant", "name": v, "missing": str(exc)})
+            log(f"  {system_name}/{v}: {exc}")
+            continue
+        rows.append(_finish(ev, "variant", v, source, figures, log))
+    for c in controller_names(system_name):
+        t0 = time.perf_counter()
+        ev = evaluate.evaluate_controller(make_controller(system, c), n, duration, seed)
+        ev.info["wall_s"] = time.perf_counter() - t0
+        rows.append(_finish(ev, "controller", c, "analytic (controllers.py)", figures, log))
+    return system, rows
+
+
+def _finish(ev, kind, name, source, figures: Path, log):
+    s = ev.system.name
+    stem = f"{s}_{name}"
+    summary = evaluate.write_json(ev, figures / f"{stem}.json")
+    plot = evaluate.plot_errors(ev, figures / f"eval_{stem}.png",
+                                title=f"{s} / {name}: best seed, mean ± std over {ev.n_trajectories} references")
+    log(f"  {s}/{name}: r {summary['rms']['position_cm']['mean']:.3g} cm ({ev.info['wall_s']:.1f} s)")
+    return {"kind": kind, "name": name, "source": source, "summary": summary, "plot": plot,
+            "wall_s": ev.info["wall_s"]}
+
+
+def _fig1(system_name, runs, figures: Path):
+    try:
+        from .commands.train import plot_curves, read_curves
+    except ImportError:
+        return None
+    curves = {}
+    for v in variant_names(system_name):
+        c = _curves(system_name, v, runs)
+        if c is not None:
+            _, steps, ret = read_curves(c)
+            curves[v] = (steps, ret)
+    if not curves:
+        return None
+    path = figures / f"fig1_{system_name}.png"
+    plot_curves(path, curves, f"{system_name}: mean episode return ± std over seeds")
+    return path
+
+
+def _goals(results) -> list[str]:
+    lines = []
+    for system_name, (system, rows) in results.items():
+        by = {r["name"]: r for r in rows if "summary" in r}
+        full, base = FULL_REDUCTION[system_name], "baseline"
+        ctrl = next((r for r in rows if r["kind"] == "controller"), None)
+        if full in by and base in by:
+            f, b = by[full]["summary"]["rms"], by[base]["summary"]["rms"]
+            worse = [k for k in f if f[k]["mean"] >= b[k]["mean"]]
+            verdict = "met" if not worse else f"NOT met (not better on {', '.join(worse)})"
+            lines.append(f"- {system_name}: full reduction `{full}` beats `baseline` on every metric: **{verdict}**.")
+        else:
+            lines.append(f"- {system_name}: full reduction vs baseline: not measured (policy missing).")
+        if full in by and ctrl is not None:
+            r_f = by[full]["summary"]["rms"]["position_cm"]["mean"]
+            r_c = ctrl["summary"]["rms"]["position_cm"]["mean"]
+            ok = r_f <= GOAL_RATIO * r_c
+            lines.append(f"- {system_name}: `{full}` position RMS {r_f:.2f} cm vs `{ctrl['name']}` {r_c:.2f} cm "
+                         f"(ratio {r_f / r_c:.2f}; goal ≤ {GOAL_RATIO}): **{'met' if ok else 'NOT met'}**.")
+        if system_name == "particle" and "tr3xr3" in by:
+            r = by["tr3xr3"]["summary"]["rms"]["position_cm"]["mean"]
+            lines.append(f"- particle `tr3xr3` position RMS {r:.2f} cm (goal ≤ {GOAL_PARTICLE_CM} cm, paper 8.3 cm): "
+                         f"**{'met' if r <= GOAL_PARTICLE_CM else 'NOT met'}**.")
+        for r in rows:
+            if r["kind"] == "variant" and "summary" in r:
+                ok = r["wall_s"] <= GOAL_EVAL_S
+                lines.append(f"- {system_name}/{r['name']}: evaluation of {r['summary']['trajectories']} references × "
+                             f"{r['summary']['seeds']} seed(s) × {r['summary']['protocol']['duration_s']:.0f} s took "
+                             f"{r['wall_s']:.1f} s (goal ≤ {GOAL_EVAL_S:.0f} s): **{'met' if ok else 'NOT met'}**.")
+    return lines
+
+
+def _comparisons(results) -> list[str]:
+    lines = []
+    names = ("r", "v", "R", "ω")
+    for system_name, (_, rows) in results.items():
+        for r in rows:
+            p = PAPER_TABLE_I.get((system_name, r["name"]))
+            if p is None or "summary" not in r:
+                continue
+            parts = []
+            for i, k in enumerate(FIELDS):
+                if p[i] is None or k not in r["summary"]["rms"]:
+                    continue
+                ours, theirs = r["summary"]["rms"][k]["mean"], p[i][0]
+                word = "better" if ours < theirs else "worse"
+                parts.append(f"{names[i]} {ours:.3g} vs {theirs:.3g} ({word})")
+            lines.append(f"- {system_name} {GROUP_NAMES.get(r['name'], r['name'])}: " + "; ".join(parts) + ".")
+    return lines
+
+
+def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20, duration: float = 100.0,
+                 seed: int = 0, systems=None, log=print) -> str:
+    """Evaluate everything, write figures/JSON under `figures` and the markdown to `out`; returns the text."""
+    figures.mkdir(parents=True, exist_ok=True)
+    results, fig1 = {}, {}
+    for s in systems or system_names():
+        log(f"{s}:")
+        results[s] = evaluate_rows(s, runs, n, duration, seed, figures, log)
+        fig1[s] = _fig1(s, runs, figures)
+
+    rel = lambda p: Path(p).resolve().relative_to(out.resolve().parent).as_posix() if p else None  # noqa: E731
+    L = ["# Results", "",
+         "Regenerated by `eqtrack report` (do not edit by hand). Every number below is recomputed from the",
+         "shipped policies and the analytic controllers with the protocol of `eqtrack_ros/evaluate.py`; only the",
+         "paper's Table I is quoted.", "",
+         f"Protocol: {n} Lissajous references (seed {seed}, the same for every row), {duration:.0f} s each at the",
+         "control period, initial state = the profile's training offsets around the reference start",
+         "(`system.perturb`), no early termination. RMS over the full horizon (Table I) and over t ≥ 10 s",
+         "(settled). Per training seed the RMS over its references, then mean ± std over seeds. Analytic",
+         "controllers are deterministic: one \"seed\", std 0.", "",
+         f"Machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}.", "",
+         "## Table I: RMS tracking error on planned trajectories (full horizon)", "",
+         "| System | G | r [cm] | v [cm/s] | R [rad] | ω [rad/s] | paper r | paper v | paper R | paper ω | seeds × refs |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s, (_, rows) in results.items():
+        for r in rows:
+            label = GROUP_NAMES.get(r["name"], r["name"]) if r["kind"] == "variant" else f"`{r['name']}` (analytic)"
+            p = PAPER_TABLE_I.get((s, r["name"]))
+            paper = " | ".join(_paper_cell(p, i) for i in range(4))
+            if "summary" not in r:
+                L.append(f"| {s} | {label} | not available | | | | {paper} | — |")
+                continue
+            agg = r["summary"]["rms"]
+            ours = " | ".join(_cell(agg, k) for k in FIELDS)
+            L.append(f"| {s} | {label} | {ours} | {paper} | {r['summary']['seeds']} × {r['summary']['trajectories']} |")
+    L += ["", "## After the 10 s settling window (ours)", "",
+          "| System | G | r [cm] | v [cm/s] | R [rad] | ω [rad/s] | diverged runs | source |", "|---|---|---|---|---|---|---|---|"]
+    for s, (_, rows) in results.items():
+        for r in rows:
+            if "summary" not in r:
+                L.append(f"| {s} | {r['name']} | — | | | | | {r['missing']} |")
+                continue
+            agg = r["summary"]["rms_settled"]
+            L.append(f"| {s} | {r['name']} | " + " | ".join(_cell(agg, k) for k in FIELDS)
+                     + f" | {r['summary']['diverged']} | {r['source']} |")
+    L += ["", "## Goals (issue 4)", ""] + _goals(results)
+    L += ["", "## Ours vs the paper, plainly (full-horizon means)", ""] + (_comparisons(results) or ["- no policy rows yet."])
+    L += ["", "Protocol differences from the paper (why the numbers are not like for like):",
+          "- Physical models: Astrobee uses the real vehicle's mass/inertia and its wrench envelope "
+          "(|f| ≤ 1 N, |μ| ≤ 0.15 N·m per axis), the quadrotor is the AscTec Hummingbird with rotor limits 0–3 N; "
+          "the paper's public code used other constants.",
+          "- Reduced observations are exactly invariant here (body-frame velocities, Rᵀe₃); the paper's code kept "
+          "world-frame velocities and R's third column, and silently dropped its rotation reward weight.",
+          "- References: amplitudes/frequencies from our profiles (`reference` section), quadrotor references by "
+          "differential flatness with a smooth yaw; the paper's exact trajectory set is not published.",
+          "- Duration, initial-state spread and the seed count follow our profiles and configs (see the table's last "
+          "column); rows marked \"shipped best seed only\" have a single seed, so their std is 0 and the mean is "
+          "optimistic compared with a 10-seed mean.", ""]
+    L += ["## Figures", ""]
+    for s in results:
+        if fig1.get(s):
+            L.append(f"![{s} training]({rel(fig1[s])})")
+        else:
+            L.append(f"- {s}: no training curves found (Fig. 1 panel not drawn).")
+        for r in results[s][1]:
+            if "plot" in r:
+                L.append(f"![{s} {r['name']}]({rel(r['plot'])})")
+        L.append("")
+    text = "\n".join(L) + "\n"
+    out.write_text(text)
+    (figures / "report.json").write_text(json.dumps(
+        {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": str(r["plot"])} if "plot" in r else {})
+             for r in rows] for s, (_, rows) in results.items()}, indent=2, default=str) + "\n")
+    return text

@@ -1,0 +1,74 @@
+"""Analytic baselines: they track planned references within a stated bound, and saturate sensibly."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqtrack_ros import controllers as C
+from eqtrack_ros import evaluate
+from eqtrack_ros.config import ConfigError
+from eqtrack_ros.systems import RigidBodyState, make_system
+from eqtrack_ros.tracking import TrackingState
+
+# Settled (t >= 10 s) RMS bounds from the profile's initial offsets (0.2-0.5 m, 0.1-0.2 rad per axis):
+# a wrong sign or frame anywhere makes these runs diverge or stall far above them.
+BOUNDS = {
+    "particle": {"position_cm": 1.0, "velocity_cm_s": 1.0},
+    "astrobee": {"position_cm": 1.0, "velocity_cm_s": 1.0, "rotation_rad": 0.01, "angular_velocity_rad_s": 0.01},
+    "quadrotor": {"position_cm": 1.0, "velocity_cm_s": 2.0, "rotation_rad": 0.01, "angular_velocity_rad_s": 0.02},
+}
+
+
+@pytest.fixture(scope="module", params=["particle", "astrobee", "quadrotor"])
+def run(request):
+    s = make_system(request.param)
+    return evaluate.evaluate_controller(C.make_controller(s), n=3, duration=25.0, seed=7)
+
+
+def test_controller_tracks_within_bound(run):
+    name = run.system.name
+    settled = run.aggregate(settled=True)
+    full = run.aggregate(settled=False)
+    for k, bound in BOUNDS[name].items():
+        assert settled[k]["mean"] < bound, (name, k, settled[k])
+        assert settled[k]["mean"] < full[k]["mean"], (name, k)  # the initial offset is corrected
+    assert run.summary()["diverged"] == 0
+
+
+def test_registry():
+    assert C.controller_names("particle") == ["pd"]
+    assert C.controller_names(make_system("quadrotor")) == ["geometric"]
+    assert C.make_controller(make_system("astrobee")).name == "geometric"
+    with pytest.raises(ConfigError, match="unknown controller 'lqr'.*known: \\['pd'\\]"):
+        C.make_controller(make_system("particle"), "lqr")
+
+
+def test_quadrotor_hover_is_a_fixed_point():
+    s = make_system("quadrotor")
+    x = RigidBodyState(R=jnp.eye(3), r=jnp.array([1.0, 2.0, 3.0]), w=jnp.zeros(3), v=jnp.zeros(3))
+    u_d = jnp.full(4, s.hover_thrust)
+    u = C.make_controller(s)(TrackingState(x=x, x_d=x, u_d=u_d, t=jnp.int32(0)))
+    np.testing.assert_allclose(u, u_d, rtol=1e-5)
+
+
+def test_allocation_keeps_thrust_and_tilt_before_yaw():
+    s = make_system("quadrotor")
+    T = 4 * s.hover_thrust
+    mu = jnp.array([0.02, -0.01, 0.2])  # yaw torque far beyond what the rotors can give at this thrust
+    u = C.allocate(s, T, mu)
+    assert bool(jnp.all(u >= s.u_lower - 1e-6) & jnp.all(u <= s.u_upper + 1e-6))
+    y = s.mixer @ u
+    np.testing.assert_allclose(y[:3], jnp.concatenate([jnp.array([T]), mu[:2]]), rtol=1e-4, atol=1e-6)
+    assert 0.0 < float(y[3]) < float(mu[2])  # yaw scaled down, same sign
+    small = jnp.array([0.01, 0.0, 0.001])
+    np.testing.assert_allclose(C.allocate(s, T, small), s.rotors_from_wrench(T, small), atol=1e-6)
+
+
+def test_scale_into_box_keeps_direction():
+    lo, hi = -jnp.ones(3), jnp.ones(3)
+    u = jnp.array([3.0, -1.5, 0.5])
+    v = C.scale_into_box(u, lo, hi)
+    np.testing.assert_allclose(v, u / 3.0, rtol=1e-6)
+    np.testing.assert_allclose(C.scale_into_box(0.5 * v, lo, hi), 0.5 * v)

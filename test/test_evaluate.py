@@ -1,0 +1,150 @@
+"""Evaluation: metrics on hand-made trajectories, Table I aggregation, seeds, the CLI's JSON schema."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqtrack_ros import evaluate, lie
+from eqtrack_ros import references as rf
+from eqtrack_ros.cli import main
+from eqtrack_ros.policy import load_policy, save_policy
+from eqtrack_ros.quotients import get_variant
+from eqtrack_ros.systems import PointMassState, RigidBodyState, make_system
+from eqtrack_ros.tracking import TrackingState
+
+
+def test_squared_errors_by_hand():
+    p = make_system("particle")
+    e = evaluate.squared_errors(p, PointMassState(jnp.array([0.03, 0.04, 0.0]), jnp.array([0.0, 0.0, 0.1])),
+                                PointMassState(jnp.zeros(3), jnp.zeros(3)))
+    assert set(e) == {"position_cm", "velocity_cm_s"}
+    np.testing.assert_allclose([e["position_cm"], e["velocity_cm_s"]], [25.0, 100.0], rtol=1e-5)
+    a = make_system("astrobee")
+    R = lie.rotz(jnp.float32(0.3))
+    x = RigidBodyState(R=R, r=jnp.zeros(3), w=jnp.array([0.0, 0.0, 0.2]), v=jnp.array([0.1, 0.0, 0.0]))
+    x_d = RigidBodyState(R=jnp.eye(3), r=jnp.array([0.0, 0.0, 0.02]), w=jnp.zeros(3), v=jnp.zeros(3))
+    e = evaluate.squared_errors(a, x, x_d)
+    np.testing.assert_allclose(e["position_cm"], 4.0, rtol=1e-5)
+    np.testing.assert_allclose(e["velocity_cm_s"], 100.0, rtol=1e-5)  # |R v| = 0.1 m/s in any frame
+    np.testing.assert_allclose(e["rotation_rad"], 0.09, rtol=1e-4)
+    np.testing.assert_allclose(e["angular_velocity_rad_s"], 0.04, rtol=1e-5)
+
+
+def test_table_one_aggregation_by_hand():
+    s = make_system("particle")
+    times = np.arange(4) * 5.0  # 0, 5, 10, 15 s: the last two are "settled"
+    e = np.array([[[1, 1, 1, 1], [3, 3, 1, 1]], [[2, 2, 2, 2], [2, 2, 4, 4]]], float)  # (seeds, traj, T)
+    sq = {"position_cm": e**2, "velocity_cm_s": (2 * e) ** 2}
+    ev = evaluate.Evaluation(s, "hand", [0, 1], times, sq, np.zeros((2, 2)))
+    traj = ev.trajectory_rms()["position_cm"]
+    np.testing.assert_allclose(traj, [[1, np.sqrt(5)], [2, np.sqrt(10)]])
+    seed = ev.seed_rms()["position_cm"]
+    np.testing.assert_allclose(seed, [np.sqrt(24 / 8), np.sqrt(56 / 8)])
+    agg = ev.aggregate()["position_cm"]
+    np.testing.assert_allclose([agg["mean"], agg["std"]], [seed.mean(), abs(seed[0] - seed[1]) / 2])
+    settled = ev.seed_rms(settled=True)["position_cm"]
+    np.testing.assert_allclose(settled, [1.0, np.sqrt(40 / 4)])
+    np.testing.assert_allclose(ev.aggregate()["velocity_cm_s"]["mean"], 2 * agg["mean"])
+    assert ev.best_seed() == 0
+
+
+def test_rollout_metrics_on_a_known_trajectory():
+    """Reference at rest, zero force: the error is exactly |dr + dv t|, so its RMS is known in closed form."""
+    s = make_system("particle")
+    z = jnp.zeros(3)
+    refs = rf.stack([rf.Reference(s, rf.LissajousCurve(z, z + 0.1, z, z))] * 2)  # A = 0: at rest
+    dr = jnp.array([[0.1, 0.0, 0.0], [0.0, -0.2, 0.0]])
+    dv = jnp.array([[0.0, 0.01, 0.0], [0.0, 0.0, 0.03]])
+    x0 = PointMassState(r=dr, v=dv)
+    steps = 400
+    sq, max_err = evaluate.rollout(s, lambda p, st: jnp.zeros(3), None, refs, x0, steps)
+    t = np.arange(steps) * s.dt
+    for i in range(2):
+        err = np.linalg.norm(np.asarray(dr[i])[None] + np.asarray(dv[i])[None] * t[:, None], axis=1)
+        np.testing.assert_allclose(np.sqrt(sq["position_cm"][0, i]), 100 * err, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(sq["velocity_cm_s"][0, i], 1e4 * float(jnp.sum(dv[i] ** 2)), rtol=1e-4)
+        np.testing.assert_allclose(max_err[0, i], err.max(), rtol=1e-4)
+
+
+def _fake_policies(tmp_path, n=2):
+    s = make_system("particle")
+    v = get_variant("particle", "tr3xr3")
+    rng = np.random.default_rng(0)
+    out = tmp_path / "particle" / "tr3xr3"
+    paths = []
+    for k in range(n):
+        layers = [(0.3 * rng.normal(size=(v.obs_size, 8)), 0.1 * rng.normal(size=8)),
+                  (0.3 * rng.normal(size=(8, 3)), 0.1 * rng.normal(size=3))]
+        paths.append(save_policy(out / f"seed_{k}", s, v, layers, np.zeros(3), rng.normal(size=v.obs_size),
+                                 1.0 + rng.random(v.obs_size), hidden=(8,), training={"seed": k}))
+    return out, paths
+
+
+def test_stacked_seeds_equal_each_policys_own_controller(tmp_path):
+    s = make_system("particle")
+    _, paths = _fake_policies(tmp_path, 2)
+    pols = [load_policy(p, s) for p in paths]
+    params, command_for = evaluate.stack_policies(pols)
+    cmd = command_for(s)
+    key = jax.random.PRNGKey(3)
+    st = TrackingState(x=PointMassState(jnp.array([0.3, -0.2, 0.1]), jnp.array([0.1, 0.0, -0.1])),
+                       x_d=PointMassState(jnp.zeros(3), jnp.array([0.2, 0.1, 0.0])),
+                       u_d=0.3 * jax.random.normal(key, (3,)), t=jnp.int32(0))
+    stacked = jax.vmap(cmd, in_axes=(0, None))(params, st)
+    for i, p in enumerate(pols):
+        np.testing.assert_allclose(stacked[i], p.controller(s)(st), rtol=1e-5, atol=1e-6)
+
+
+SCHEMA_FIELDS = {"mean", "std"}
+
+
+def _check_schema(out, system, seeds, n):
+    assert {"system", "controller", "trajectories", "seeds", "rms", "rms_settled"} <= set(out)
+    assert out["system"] == system and out["trajectories"] == n and out["seeds"] == seeds
+    want = {"position_cm", "velocity_cm_s"} | (set() if system == "particle" else {"rotation_rad", "angular_velocity_rad_s"})
+    for key in ("rms", "rms_settled"):
+        assert set(out[key]) == want
+        for v in out[key].values():
+            assert set(v) == SCHEMA_FIELDS and all(isinstance(v[f], float) and np.isfinite(v[f]) for f in v)
+
+
+def test_cli_evaluate_json_schema(tmp_path):
+    js = tmp_path / "pd.json"
+    assert main(["evaluate", "--system", "particle", "--controller", "pd", "--trajectories", "3", "--duration", "12",
+                 "--json", str(js), "--plots", str(tmp_path / "plots")]) == 0
+    out = json.loads(js.read_text())
+    _check_schema(out, "particle", 1, 3)
+    assert out["controller"] == "pd" and out["rms"]["position_cm"]["std"] == 0.0
+    assert (tmp_path / "plots" / "particle_pd.png").stat().st_size > 1000
+    # seeds: two (random-weight) policies evaluated together
+    seeds_dir, _ = _fake_policies(tmp_path, 2)
+    js2 = tmp_path / "seeds.json"
+    assert main(["evaluate", "--system", "particle", "--variant", "tr3xr3", "--seeds-dir", str(seeds_dir),
+                 "--trajectories", "3", "--duration", "12", "--json", str(js2)]) == 0
+    out2 = json.loads(js2.read_text())
+    _check_schema(out2, "particle", 2, 3)
+    assert out2["controller"] == "policy:particle/tr3xr3"
+    per = out2["per_seed"]["rms"]["position_cm"]
+    np.testing.assert_allclose(out2["rms"]["position_cm"]["mean"], np.mean(per))
+    np.testing.assert_allclose(out2["rms"]["position_cm"]["std"], np.std(per))
+    # a wrong variant for the seeds is refused with the file named
+    assert main(["evaluate", "--system", "particle", "--variant", "r3", "--seeds-dir", str(seeds_dir),
+                 "--trajectories", "2", "--duration", "12"]) == 2
+
+
+def test_report_table(tmp_path):
+    from eqtrack_ros.report import build_report
+
+    runs = tmp_path / "runs"
+    _fake_policies(runs, 2)
+    text = build_report(out=tmp_path / "RESULTS.md", figures=tmp_path / "fig", runs=runs, n=2, duration=12.0,
+                        systems=["particle"], log=lambda m: None)
+    assert "| particle | TR³×R³ |" in text and "298.3 ± 1.2" in text and "`pd` (analytic)" in text
+    row = next(line for line in text.splitlines() if line.startswith("| particle | TR³×R³ |"))
+    assert "2 × 2" in row
+    assert (tmp_path / "fig" / "eval_particle_pd.png").is_file()

@@ -1,0 +1,288 @@
+"""References: derivatives, flatness, inverse-dynamics consistency, CSV files, sampled references."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from eqtrack_ros import lie
+from eqtrack_ros import references as rf
+from eqtrack_ros.systems import make_system
+from eqtrack_ros.systems.rigid_body import RigidBody
+
+
+@pytest.fixture(scope="module")
+def refs():
+    """One feasible Lissajous reference per system (30 s feasibility horizon)."""
+    out = {}
+    for name in ("particle", "astrobee", "quadrotor"):
+        s = make_system(name)
+        out[name] = rf.index(rf.lissajous_references(s, 2, seed=3, duration=30.0), 1)
+    return out
+
+
+# jitted once per reference structure (eager calls would dispatch the flatness pipeline op by op)
+DERIV = jax.jit(lambda r, t: r.derivatives(t))
+SAMPLE = jax.jit(lambda r, t: r.sample(t))
+STATE = jax.jit(lambda r, t: r.state(t))
+
+
+def _fd(f, t, h=1e-2):
+    return (f(t + h) - f(t - h)) / (2 * h)
+
+
+@pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
+def test_lissajous_derivatives_match_finite_differences(refs, name):
+    ref = refs[name]
+    for t in (0.7, 13.1):
+        x, xdot, _ = DERIV(ref, t)
+        st = lambda s: STATE(ref, s)  # noqa: E731
+        if name == "particle":
+            np.testing.assert_allclose(_fd(lambda s: st(s).r, t), x.v, atol=2e-5)
+            np.testing.assert_allclose(_fd(lambda s: st(s).v, t), xdot, atol=2e-5)
+            continue
+        # world velocity R v = dr/dt; body omega = vee(R^T dR/dt); twist rates
+        np.testing.assert_allclose(_fd(lambda s: st(s).r, t), x.R @ x.v, atol=3e-5)
+        w_fd = lie.so3_log(st(t - 1e-2).R.T @ st(t + 1e-2).R) / 2e-2
+        np.testing.assert_allclose(w_fd, x.w, atol=3e-5)
+        np.testing.assert_allclose(_fd(lambda s: st(s).w, t), xdot[:3], atol=3e-5)
+        np.testing.assert_allclose(_fd(lambda s: st(s).v, t), xdot[3:], atol=3e-5)
+    # the curve's closed-form derivatives themselves
+    c = ref.position
+    d = c.derivatives(2.3, 4)
+    for k in range(4):
+        np.testing.assert_allclose(_fd(lambda s: c.derivatives(s, 4)[k], 2.3, 1e-2), d[k + 1],
+                                   rtol=1e-3, atol=1e-5)
+
+
+def test_lissajous_ranges_follow_the_profile(refs):
+    s = make_system("astrobee")
+    batch = rf.lissajous_references(s, 4, seed=0, duration=30.0)
+    rng = s.profile.reference
+    assert np.all(np.abs(np.asarray(batch.position.amplitude)) <= np.asarray(rng.position_amplitude))
+    f = np.asarray(batch.position.frequency)
+    assert np.all((f >= rng.frequency[0]) & (f <= rng.frequency[1]))
+    # |omega| <= |phi'| <= angular_rate_amplitude * sqrt(3)
+    w = jax.jit(jax.vmap(jax.vmap(lambda r, t: r.state(t).w, in_axes=(None, 0)), in_axes=(0, None)))(
+        batch, jnp.arange(0, 30, 0.5))
+    assert float(jnp.max(jnp.linalg.norm(w, axis=-1))) <= rng.angular_rate_amplitude * np.sqrt(3.0) * 1.0001
+    # same seed -> same references
+    again = rf.lissajous_references(s, 4, seed=0, duration=30.0)
+    np.testing.assert_array_equal(np.asarray(again.position.phase), np.asarray(batch.position.phase))
+
+
+@pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
+def test_inverse_dynamics_consistency(refs, name):
+    """u_d fed through the system's forward model reproduces the reference's twist rate / acceleration."""
+    s = make_system(name)
+    for t in (1.0, 7.5, 22.0):
+        x, xdot, u = DERIV(refs[name], t)
+        if name == "particle":
+            np.testing.assert_allclose(s.acceleration(x, u), xdot, atol=1e-6)
+            continue
+        mu, f = s.wrench(u)
+        w_dot, v_dot = s.twist_rate(x.R, x.w, x.v, mu, f)
+        np.testing.assert_allclose(w_dot, xdot[:3], atol=2e-5)
+        np.testing.assert_allclose(v_dot, xdot[3:], atol=2e-5)
+
+
+def test_flatness_matches_mellinger_kumar_closed_form(refs):
+    """Thrust m|a + g e3| along z_b, and omega_x, omega_y = (-h.y_b, h.x_b), h = m/T (j - (z_b.j) z_b)."""
+    s = make_system("quadrotor")
+    ref = refs["quadrotor"]
+    for t in (0.3, 4.0, 17.0):
+        x, xdot, u = DERIV(ref, t)
+        p = ref.position.derivatives(t, 4)
+        a = p[2] + s.gravity * jnp.array([0.0, 0.0, 1.0])
+        T = s.mass * jnp.linalg.norm(a)
+        np.testing.assert_allclose(jnp.sum(u), T, rtol=1e-5)
+        z_b = x.R[:, 2]
+        np.testing.assert_allclose(z_b, a / jnp.linalg.norm(a), atol=1e-6)
+        h = s.mass / T * (p[3] - jnp.dot(z_b, p[3]) * z_b)
+        np.testing.assert_allclose(x.w[0], -jnp.dot(h, x.R[:, 1]), atol=1e-6)
+        np.testing.assert_allclose(x.w[1], jnp.dot(h, x.R[:, 0]), atol=1e-6)
+        # heading: y_b is orthogonal to x_c = (cos psi, sin psi, 0), x_b has a positive component along it
+        psi = ref.attitude.derivatives(t, 0)[0, 0]
+        x_c = jnp.array([jnp.cos(psi), jnp.sin(psi), 0.0])
+        np.testing.assert_allclose(jnp.dot(x.R[:, 1], x_c), 0.0, atol=1e-6)
+        assert float(jnp.dot(x.R[:, 0], x_c)) > 0.9
+        # the lateral body force the inverse dynamics would need is zero: the reference is flat-feasible
+        _, f = RigidBody.inverse_dynamics(s, x, xdot)
+        np.testing.assert_allclose(f[:2], 0.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["astrobee", "quadrotor"])
+def test_open_loop_round_trip(refs, name):
+    """Integrating the system with u_d (sampled mid-period, zero-order hold) from x_d(0) reproduces x_d(t)."""
+    s = make_system(name)
+    ref = refs[name]
+    dt, steps = s.dt, int(round(3.0 / s.dt))
+
+    def body(x, k):
+        x = s.step(x, ref.action((k + 0.5) * dt))
+        return x, x
+
+    _, xs = jax.jit(lambda x0: jax.lax.scan(body, x0, jnp.arange(steps)))(ref.state(0.0))
+    xd = jax.vmap(ref.state)(jnp.arange(1, steps + 1) * dt)
+    assert float(jnp.max(jnp.linalg.norm(xs.r - xd.r, axis=-1))) < 1e-3  # m over 3 s
+    rot = jax.vmap(lambda a, b: lie.so3_angle(a.T @ b))(xs.R, xd.R)
+    assert float(jnp.max(rot)) < 1e-4
+    assert float(jnp.max(jnp.abs(xs.w - xd.w))) < 1e-4
+
+
+def test_feasibility_check_finds_where_and_how_much():
+    s = make_system("particle")
+    ref = rf.Reference(s, rf.LissajousCurve(jnp.array([5.0, 0.0, 0.0]), jnp.array([0.1, 0.1, 0.1]),
+                                            jnp.zeros(3), jnp.zeros(3)))
+    rep = rf.check_feasibility(ref, duration=10.0)
+    a_max = 5.0 * (2 * np.pi * 0.1) ** 2  # m/s^2 -> N with m = 1
+    assert not rep.feasible
+    assert rep.channel == "fx"
+    np.testing.assert_allclose(rep.excess, a_max - 1.0, rtol=1e-3)
+    np.testing.assert_allclose(abs(np.sin(2 * np.pi * 0.1 * rep.time)), 1.0, atol=1e-3)
+    small = rf.Reference(s, rf.LissajousCurve(jnp.array([1.0, 0.0, 0.0]), jnp.array([0.1, 0.1, 0.1]),
+                                              jnp.zeros(3), jnp.zeros(3)))
+    assert rf.check_feasibility(small, duration=10.0).feasible
+
+
+# --- CSV files -------------------------------------------------------------------------------------
+
+
+def _write(tmp_path, text, name="ref.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _rows(n=12, dt=0.5, cols=4):
+    return "\n".join(",".join([f"{k * dt}", f"{0.1 * np.sin(0.2 * k * dt)}"] + ["0"] * (cols - 2)) for k in range(n))
+
+
+@pytest.mark.parametrize(
+    "text, where, words",
+    [
+        ("t,x,y,z,w\n" + _rows(cols=5), ":1:5", "unknown column 'w'"),
+        ("# comment\nt,x,y,z\n0,0,0,0\n0.5,0,abc,0\n" + _rows(), ":4:3 (y)", "cannot parse 'abc'"),
+        ("t,x,y,z\n0,0,0,0\n0.5,0,0\n", ":3:4", "expected 4 values"),
+        ("t,x,y,z\n" + _rows(6) + "\n2.0,0,0,0\n" + _rows(3), ":8:1 (t)", "not after"),
+        ("t,x,y\n" + _rows(cols=3), ":1:4", "missing required column 'z'"),
+        ("t,x,y,z,vx\n" + _rows(cols=5), ":1:6", "velocity needs columns ['vy', 'vz']"),
+        ("t,x,y,z\n0,0,0,nan\n" + _rows(), ":2:4 (z)", "not finite"),
+    ],
+)
+def test_malformed_csv_names_line_and_column(tmp_path, text, where, words):
+    p = _write(tmp_path, text)
+    with pytest.raises(rf.ReferenceFileError) as exc:
+        rf.load_reference_csv(make_system("particle"), p)
+    msg = str(exc.value)
+    assert f"{p}{where}" in msg and words in msg, msg
+
+
+def test_particle_takes_no_attitude_column(tmp_path):
+    p = _write(tmp_path, "t,x,y,z,yaw\n" + "\n".join(f"{k},0,0,0,0" for k in range(8)))
+    with pytest.raises(rf.ReferenceFileError, match=r":1:5: the particle has no attitude"):
+        rf.load_reference_csv(make_system("particle"), p)
+
+
+def test_infeasible_csv_says_where_and_by_how_much(tmp_path):
+    s = make_system("particle")
+    # x = 2 sin(t): |a| = 2 m/s^2 -> 2 N against a 1 N limit, first peak at t = pi/2
+    t = np.arange(0.0, 6.0, 0.05)
+    lines = "\n".join(f"{a:.4f},{2 * np.sin(a):.9f},0,0" for a in t)
+    p = _write(tmp_path, "t,x,y,z\n" + lines)
+    with pytest.raises(rf.InfeasibleReferenceError) as exc:
+        rf.load_reference_csv(s, p)
+    msg = str(exc.value)
+    assert "fx" in msg and ("upper limit 1" in msg or "lower limit -1" in msg), msg
+    by = float(msg.rsplit("by ", 1)[1])
+    assert 0.9 < by < 1.05, msg  # needs ~2 N, limit 1 N
+    t_bad = float(msg.split("t = ")[1].split(" s")[0])
+    assert abs(abs(np.sin(t_bad)) - 1.0) < 0.01, msg
+    line = int(msg.split("near line ")[1].split(")")[0])
+    assert abs(t[line - 2] - t_bad) <= 0.05 + 1e-6  # line 1 is the header
+
+
+@pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
+def test_csv_round_trip(tmp_path, refs, name):
+    """save -> load reproduces the reference: with world v, a given (Hermite) and without (quintic spline)."""
+    s = make_system(name)
+    ref = refs[name]
+    times = np.arange(0.0, 20.0, 0.05)
+    p = tmp_path / "full.csv"
+    rf.save_reference_csv(ref, p, times)
+    back = rf.load_reference_csv(s, p)
+    assert abs(float(back.duration) - times[-1]) < 1e-6
+    for t in (3.02, 11.51):
+        x0, u0 = SAMPLE(ref, t)
+        x1, u1 = SAMPLE(back, t)
+        np.testing.assert_allclose(x1.r, x0.r, atol=1e-4)
+        np.testing.assert_allclose(u1, u0, atol=0.02 * float(jnp.max(s.u_upper)))
+        if name != "particle":
+            assert float(lie.so3_angle(x1.R.T @ x0.R)) < 1e-3
+    # positions (and attitude) only: derivatives from the smoothing spline
+    text = p.read_text().splitlines()
+    header = text[1].split(",")
+    keep = [i for i, h in enumerate(header) if not h.startswith(("v", "a"))]
+    q = tmp_path / "pos.csv"
+    q.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in text[1:]) + "\n")
+    back = rf.load_reference_csv(s, q, check=False)  # feasibility: tested above and in its own tests
+    x0, _ = SAMPLE(ref, 9.97)
+    x1, _ = SAMPLE(back, 9.97)
+    np.testing.assert_allclose(x1.r, x0.r, atol=1e-4)
+    np.testing.assert_allclose(s.world_velocity(x1), s.world_velocity(x0), atol=1e-3)
+
+
+# --- sampled references ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["particle", "quadrotor"])
+def test_sampled_reference_interpolates_and_holds(refs, name):
+    s = make_system(name)
+    ref = refs[name]
+    times = jnp.arange(0.0, 10.0, 0.1)
+    sr = rf.SampledReference.from_reference(ref, times)
+    sample = jax.jit(sr.sample)
+    for t in (0.0, 3.0, 9.9):  # at the points: exact
+        x0, u0 = SAMPLE(ref, t)
+        x1, u1 = sample(t)
+        np.testing.assert_allclose(x1.r, x0.r, atol=1e-5)
+        np.testing.assert_allclose(u1, u0, atol=1e-4)
+    for t in (0.05, 4.37):  # between points: close
+        x0, u0 = SAMPLE(ref, t)
+        x1, u1 = sample(t)
+        np.testing.assert_allclose(x1.r, x0.r, atol=1e-5)
+        np.testing.assert_allclose(s.world_velocity(x1), s.world_velocity(x0), atol=1e-3)
+        np.testing.assert_allclose(u1, u0, atol=1e-3)
+        if name != "particle":
+            assert float(lie.so3_angle(x1.R.T @ x0.R)) < 1e-4
+    # before the first / after the last point: the end points are held
+    for t, k in ((-5.0, 0), (50.0, -1)):
+        x1, _ = sample(t)
+        np.testing.assert_allclose(x1.r, sr.r[k], atol=1e-6)
+    # the same points through from_arrays (ROS message layout: quaternions, body twists, twist rates)
+    arr = sr.to_arrays()
+    again = rf.SampledReference.from_arrays(s, arr["times"], arr["positions"], quaternions=arr["quaternions"],
+                                            twists=arr["twists"], twist_rates=arr["twist_rates"])
+    x2, u2 = jax.jit(again.sample)(4.37)
+    x1, u1 = sample(4.37)
+    np.testing.assert_allclose(x2.r, x1.r, atol=1e-5)
+    np.testing.assert_allclose(u2, u1, atol=1e-4)
+
+
+def test_sampled_reference_rotation_is_the_geodesic():
+    s = make_system("astrobee")
+    R1 = lie.so3_exp(jnp.array([0.0, 0.0, 1.2]))
+    sr = rf.SampledReference.from_arrays(s, [0.0, 2.0], [[0, 0, 0], [0, 0, 0]], rotations=np.stack([np.eye(3), R1]))
+    x, u = sr.sample(0.5)
+    np.testing.assert_allclose(x.R, lie.so3_exp(jnp.array([0.0, 0.0, 0.3])), atol=1e-6)
+    np.testing.assert_allclose(u, 0.0, atol=1e-7)  # zero twist and rate: no wrench needed
+    one = rf.SampledReference.from_arrays(make_system("quadrotor"), [1.0], [[1.0, 2.0, 3.0]])
+    x, u = one.sample(7.0)
+    np.testing.assert_allclose(x.r, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(u, make_system("quadrotor").hover_thrust, rtol=1e-5)  # hover feedforward
+    with pytest.raises(ValueError, match="not after"):
+        rf.SampledReference.from_arrays(s, [0.0, 1.0, 1.0], np.zeros((3, 3)))
