@@ -230,6 +230,9 @@ def summarize(system_name: str, bag: Path, stats: dict) -> dict:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from . import enable_compile_cache
+
+    enable_compile_cache()  # the summary's jitted metric code
     try:
         summary = fly(args)
     except RuntimeError as exc:

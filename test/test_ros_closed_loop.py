@@ -1,0 +1,133 @@
+"""Closed-loop flights over real DDS: sim + reference + tracker (shipped policy) + recorder, lockstep.
+
+One 30 s (sim time) flight per system, shared by every assertion on it (module-scoped fixture), plus
+one repeat flight of the particle for determinism. Thresholds: RMS bounds are the values measured
+with the shipped policies (BENCHMARKS.md, ## ROS runtime) times a 1.5 margin (other CPUs, retrained
+policies of the same quality); lockstep flights are deterministic, so on one machine the value repeats.
+"""
+
+import numpy as np
+import pytest
+from ros_testing import closed_loop, ros_env, shipped_policy
+
+pytestmark = pytest.mark.slow
+
+DURATION = 30.0
+MARGIN = 1.5
+# measured position RMS [cm] of the shipped policies in this flight (seed 0, offset 0.2 -0.2 0.1 m)
+MEASURED_POSITION_CM = {"particle": {"rms": 13.06, "rms_settled": 0.057},
+                        "astrobee": {"rms": None, "rms_settled": None},
+                        "quadrotor": {"rms": None, "rms_settled": None}}
+SYSTEMS = list(MEASURED_POSITION_CM)
+
+
+@pytest.fixture(scope="module")
+def flights(tmp_path_factory):
+    cache = {}
+
+    def get(system, run=0):
+        if (system, run) not in cache:
+            if shipped_policy(system) is None:
+                pytest.skip(f"no shipped policy for {system} yet (policies/{system}/)")
+            tmp = tmp_path_factory.mktemp(f"{system}-{run}")
+            summary, proc = closed_loop(tmp, system, "--duration", str(DURATION), "--seed", "0",
+                                        "--bag", str(tmp / "bag"), env=ros_env())
+            cache[(system, run)] = summary
+        return cache[(system, run)]
+
+    return get
+
+
+@pytest.mark.parametrize("system", SYSTEMS)
+def test_flight_tracks_within_measured_bound(flights, system):
+    s = flights(system)
+    assert s["controller"].startswith(f"policy:{system}/")
+    assert s["steps"] == round(DURATION / {"particle": 0.05, "astrobee": 0.05, "quadrotor": 0.02}[system])
+    assert s["lockstep_timeouts"] == 0 and s["failsafe_count"] == 0
+    measured = MEASURED_POSITION_CM[system]
+    for key in ("rms", "rms_settled"):
+        value = s[key]["position_cm"]["mean"]
+        assert np.isfinite(value)
+        if measured[key] is not None:
+            assert value <= MARGIN * measured[key], (key, value, measured[key])
+    fields = {"position_cm", "velocity_cm_s"} | ({"rotation_rad", "angular_velocity_rad_s"}
+                                                 if system != "particle" else set())
+    assert set(s["rms"]) == fields and set(s["rms_settled"]) == fields
+    assert set(s["latency_ms"]) == {"p50", "p99", "max"}
+    assert s["real_time_factor"] > 0 and s["wall_s"] > 0
+
+
+@pytest.mark.parametrize("system", SYSTEMS)
+def test_bag_opens_with_expected_topics_and_counts(flights, system):
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    from eqtrack_ros.ros.bag import read_flight, typestore
+
+    s = flights(system)
+    bag = s["bag"]
+    from pathlib import Path
+
+    with AnyReader([Path(bag)], default_typestore=typestore()) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        types = {c.topic: c.msgtype for c in reader.connections}
+    expected = {"/odom": "nav_msgs/msg/Odometry", "/reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
+                "/cmd_wrench": "geometry_msgs/msg/WrenchStamped", "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+                "/clock": "rosgraph_msgs/msg/Clock"}
+    if system == "quadrotor":
+        expected["/cmd_rotor_thrusts"] = "std_msgs/msg/Float64MultiArray"
+    assert types == expected
+    steps = s["steps"]
+    assert counts["/odom"] == steps and counts["/clock"] == steps and counts["/reference"] == 1
+    assert counts["/cmd_wrench"] >= steps and counts["/diagnostics"] >= 1
+    if system == "quadrotor":
+        assert counts["/cmd_rotor_thrusts"] == counts["/cmd_wrench"]
+    with open(next(Path(bag).glob("*.mcap")), "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    by_channel = {ch.topic: summary.statistics.channel_message_counts[cid] for cid, ch in summary.channels.items()}
+    assert by_channel == counts
+    assert {sc.name for sc in summary.schemas.values()} == set(expected.values())
+    # every command answers an odometry stamp, and every odometry stamp is answered
+    flight = read_flight(bag)
+    odom_stamps = [o.stamp_ns for o in flight.odometry]
+    assert odom_stamps == sorted(odom_stamps) and len(set(odom_stamps)) == steps
+    assert set(odom_stamps) <= set(flight.wrench_stamps_ns)
+
+
+@pytest.mark.parametrize("system", SYSTEMS)
+def test_commands_on_the_wire_finite_and_within_limits(flights, system):
+    from eqtrack_ros.ros.bag import read_flight
+    from eqtrack_ros.runtime import wrench_command
+    from eqtrack_ros.systems import make_system
+
+    sysm = make_system(system)
+    flight = read_flight(flights(system)["bag"])
+    lo, hi = np.asarray(sysm.u_lower) - 1e-6, np.asarray(sysm.u_upper) + 1e-6
+    if system == "quadrotor":
+        u = np.stack(flight.rotors)
+    else:
+        u = np.stack([wrench_command(sysm, t, f) for t, f in zip(flight.wrench_torque, flight.wrench_force)])
+    assert np.all(np.isfinite(u)) and np.all(u >= lo) and np.all(u <= hi)
+    assert np.all(np.isfinite(flight.wrench_torque)) and np.all(np.isfinite(flight.wrench_force))
+
+
+def test_same_seed_same_commands(flights):
+    """Two lockstep flights with the same seed command exactly the same sequence."""
+    from eqtrack_ros.ros.bag import read_flight
+
+    a, b = (read_flight(flights("particle", run)["bag"]) for run in (0, 1))
+
+    def answers(f):
+        """The first command carrying each odometry stamp (later ones are failsafe commands published
+        after the sim stopped, stamped with the frozen sim clock)."""
+        odom, seen, out = set(o.stamp_ns for o in f.odometry), set(), []
+        for s, t, fo in zip(f.wrench_stamps_ns, f.wrench_torque, f.wrench_force):
+            if s in odom and s not in seen:
+                seen.add(s)
+                out.append((s, tuple(t), tuple(fo)))
+        return out
+
+    ca, cb = answers(a), answers(b)
+    assert len(ca) == len(a.odometry) > 100
+    assert ca == cb
+    assert [tuple(o.position) for o in a.odometry] == [tuple(o.position) for o in b.odometry]
