@@ -408,6 +408,14 @@ class TrackerCore:
 # --- building the tracker's controller from its configuration ------------------------------------
 
 
+def policy_path(system_name: str, variant: str = "", policy: str = "") -> str:
+    """The policy file the tracker loads: `policy`, or the shipped one for (system, variant)."""
+    from .policy import default_policy_path
+    from .quotients import get_variant
+
+    return policy or str(default_policy_path(system_name, get_variant(system_name, variant or None).name))
+
+
 def make_tracker_controller(system_name: str, controller: str = "policy", variant: str = "", policy: str = ""):
     """(system, Controller) from the tracker's parameters; raises ConfigError naming the problem.
 
@@ -428,10 +436,10 @@ def make_tracker_controller(system_name: str, controller: str = "policy", varian
         except ImportError as exc:
             raise ConfigError(f"analytic controllers are not available: {exc}") from None
         return system, make_controller(system, controller)
-    from .policy import default_policy_path, load_policy
+    from .policy import load_policy
 
     want = get_variant(system_name, variant or None)  # ConfigError for an unknown variant
-    path = policy or str(default_policy_path(system_name, want.name))
+    path = policy_path(system_name, variant, policy)
     loaded = load_policy(path, system)  # PolicyError: missing/corrupt/other system or profile
     if loaded.variant.name != want.name and (variant or not policy):
         raise ConfigError(f"{loaded.path}: policy is for variant '{loaded.variant.name}', requested '{want.name}'")

@@ -149,3 +149,52 @@ def test_installed_executable_help(colcon_ws):
     exe = colcon_ws / 'install' / PKG / 'lib' / PKG / 'eqtrack'
     proc = _sourced(colcon_ws, f'{shlex.quote(str(exe))} --help')
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# --- the ROS runtime executables (issue 5) ---------------------------------------------------------
+
+RUNTIME_EXES = ('tracker', 'sim', 'reference', 'closed_loop')
+
+
+def test_runtime_executables_installed(colcon_ws):
+    for name in RUNTIME_EXES:
+        exe = colcon_ws / 'install' / PKG / 'lib' / PKG / name
+        assert exe.is_file() and os.access(exe, os.X_OK), f'missing {exe}'
+    share = colcon_ws / 'install' / PKG / 'share' / PKG
+    for system in ('particle', 'astrobee', 'quadrotor'):
+        assert (share / 'config' / f'{system}.yaml').is_file()
+
+
+def test_installed_tracker_flies_closed_loop(colcon_ws, tmp_path):
+    """The colcon-installed closed_loop flies the installed tracker/sim/reference (lockstep, 5 s)."""
+    import json
+    import random
+
+    lib = colcon_ws / 'install' / PKG / 'lib' / PKG
+    policy = REPO / 'policies' / 'particle' / 'tr3xr3.json'
+    controller = [] if policy.is_file() else ['--controller', 'pd']  # shipped policy when there is one
+    env = dict(os.environ)
+    for var in ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH'):
+        env.pop(var, None)
+    env['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 200))
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    out = tmp_path / 'summary.json'
+    cmd = ' '.join(shlex.quote(str(a)) for a in [
+        lib / 'closed_loop', '--system', 'particle', '--duration', '5', '--bag', tmp_path / 'bag',
+        '--json', out, *controller])
+    proc = subprocess.run(
+        ['bash', '-c', f'source {shlex.quote(str(colcon_ws / "install" / "setup.bash"))} && {cmd}'],
+        cwd=tmp_path, env=env, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-6000:]
+    summary = json.loads(out.read_text())
+    assert summary['executables']['tracker'] == str(lib / 'tracker')
+    assert summary['executables']['sim'] == str(lib / 'sim')
+    assert summary['steps'] == 100 and summary['lockstep_timeouts'] == 0
+    assert summary['messages']['/cmd_wrench'] >= 100
+    if policy.is_file():
+        assert summary['controller'] == 'policy:particle/tr3xr3'
+        # found in the install's share directory, not in the source checkout
+        log = (tmp_path / 'bag.logs' / 'tracker.log').read_text()
+        assert 'tracking with policy:particle/tr3xr3' in log
+        installed = str(colcon_ws / 'install' / PKG / 'share' / PKG / 'policies' / 'particle' / 'tr3xr3.json')
+        assert installed in log, log

@@ -149,14 +149,16 @@ def fly(args) -> dict:
     stats = json.loads(stats_file.read_text())
     summary = summarize(args.system, bag, stats)
     summary.update({"controller": args.controller if args.controller != "policy" else _policy_name(logdir),
-                    "process_wall_s": wall, "lockstep": args.lockstep})
+                    "process_wall_s": wall, "lockstep": args.lockstep,
+                    "executables": {name: cmd[0] if len(cmd) < 3 or cmd[1] != "-m" else cmd[2]
+                                    for name, cmd in cmds.items()}})
     return summary
 
 
 def _policy_name(logdir: Path) -> str:
     for line in (logdir / "tracker.log").read_text().splitlines():
         if "tracking with " in line:
-            return line.split("tracking with ", 1)[1].split(" on ", 1)[0]
+            return line.split("tracking with ", 1)[1].split(" on ", 1)[0]  # "policy:<system>/<variant>"
     return "policy"
 
 

@@ -64,10 +64,12 @@ class TrackerNode(Node):
             raise StartupError(f"parameter 'stale_timeout' must be > 0, got {p['stale_timeout']}")
 
         from ..config import ConfigError
-        from ..runtime import RuntimeConfig, TrackerCore, make_tracker_controller
+        from ..runtime import RuntimeConfig, TrackerCore, make_tracker_controller, policy_path
 
         try:
             system, controller = make_tracker_controller(p["system"], p["controller"], p["variant"], p["policy"])
+            source = (policy_path(p["system"], p["variant"], p["policy"]) if p["controller"] == "policy"
+                      else "analytic")
         except ConfigError as exc:
             raise StartupError(str(exc)) from None
         self.system = system
@@ -88,7 +90,7 @@ class TrackerNode(Node):
         self.sub_odom = self.create_subscription(Odometry, "odom", self.on_odom, qos)
         self.create_timer(system.dt, self.on_tick, clock=self.steady)
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
-        self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s)")
+        self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s; {source})")
 
     def _now(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
