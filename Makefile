@@ -20,9 +20,17 @@ $(STAMP): setup.py setup.cfg package.xml
 test: $(STAMP)
 	$(VPY) -m pytest -q test
 
+# The product: a 30 s lockstep closed-loop flight of the quadrotor with its shipped policy (sim, reference,
+# tracker and MCAP recorder as separate processes over DDS on loopback); prints the summary JSON and
+# leaves the bag under runs/bags/. Falls back to the core demo while no quadrotor policy is shipped.
+DEMO_POLICY := policies/quadrotor/se2xr.json
 demo: $(STAMP)
-	$(VENV)/bin/eqtrack verify-symmetry
-	$(VENV)/bin/eqtrack rollout --system particle --steps 200
+	@if [ -f $(DEMO_POLICY) ]; then \
+		ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST $(VENV)/bin/closed_loop --system quadrotor --duration 30; \
+	else \
+		echo "$(DEMO_POLICY) not shipped yet: running the core demo"; \
+		$(VENV)/bin/eqtrack verify-symmetry && $(VENV)/bin/eqtrack rollout --system particle --steps 200; \
+	fi
 
 # Placeholder: regenerates the shipped policies/ once scripts/make_policies.sh
 # exists (written by later work); until then it only says so.

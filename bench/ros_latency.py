@@ -1,0 +1,180 @@
+"""ROS runtime benchmarks (issue 5, section 8): numbers for BENCHMARKS.md, never pass/fail.
+
+  .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--json OUT]
+
+1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
+   policy, lift, clip), after warm-up, per system;
+2. odometry->command latency over real DDS: a real `tracker` process and this process publishing odometry
+   on a wall timer (at the control rate and at 100 Hz) for `duration` s; latency = command received minus
+   odometry published (same clock); a missed period = a command that did not arrive before the next
+   odometry was due;
+3. lockstep real-time factor per system: `closed_loop` flights (30 s sim time), as reported by the sim.
+Uses the shipped policy where there is one, else the analytic baseline (said in the output).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BIN = Path(sys.executable).parent
+BASELINE = {"particle": "pd", "astrobee": "geometric", "quadrotor": "geometric"}
+
+
+def controller_for(system):
+    from eqtrack_ros.policy import default_policy_path
+
+    return "policy" if default_policy_path(system).is_file() else BASELINE[system]
+
+
+def stats(ms):
+    ms = np.asarray(ms, np.float64)
+    return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99)), "max": float(ms.max()),
+            "n": int(ms.size)}
+
+
+def bench_step(system_name, n=3000):
+    from eqtrack_ros.runtime import Odometry, TrackerCore, make_tracker_controller, planned_trajectory
+
+    ctrl = controller_for(system_name)
+    system, controller = make_tracker_controller(system_name, ctrl)
+    core = TrackerCore(system, controller)
+    traj = planned_trajectory(system, seed=0, duration=n * system.dt + 1.0)
+    core.set_reference(traj)
+    times = []
+    for k in range(n):
+        o = Odometry(k * system.dt, traj.positions[k] + 0.05, traj.orientations[k], traj.angular[k], traj.linear[k],
+                     "world", "base_link")
+        t0 = time.perf_counter()
+        core.on_odometry(o, 0.0)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return {"controller": controller.name, "step_ms": stats(times[200:]), "compiles": core.compile_count()}
+
+
+def bench_latency(system_name, rate_hz, duration):
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import planned_trajectory
+    from eqtrack_ros.systems import make_system
+
+    system = make_system(system_name)
+    ctrl = controller_for(system_name)
+    tracker = subprocess.Popen([str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}",
+                                "-p", f"controller:={ctrl}"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    node = rclpy.create_node(f"latency_bench_{system_name}")
+    reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    sent, got = {}, {}
+    pub = node.create_publisher(Odometry, "odom", reliable)
+    ref_pub = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
+    node.create_subscription(WrenchStamped, "cmd_wrench",
+                             lambda m: got.setdefault(convert.time_ns(m.header.stamp), time.perf_counter()), reliable)
+    try:
+        while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
+            rclpy.spin_once(node, timeout_sec=0.1)
+        traj = planned_trajectory(system, seed=0, duration=duration + 5.0, sample_rate=1.0 / system.dt)
+        ref_pub.publish(convert.reference_msg(traj))
+        end = time.perf_counter() + 10.0
+        while time.perf_counter() < end:  # let the tracker compile its control step for this reference
+            rclpy.spin_once(node, timeout_sec=0.05)
+        period = 1.0 / rate_hz
+        n = int(duration * rate_hz)
+        t_start = time.perf_counter()
+        for k in range(n):
+            due = t_start + k * period
+            while True:
+                now = time.perf_counter()
+                if now >= due:
+                    break
+                rclpy.spin_once(node, timeout_sec=min(due - now, 0.002))
+            i = min(int(k * period / system.dt), len(traj.times) - 1)
+            stamp = int(round(k * period * 1e9)) + 1
+            sent[stamp] = time.perf_counter()
+            pub.publish(convert.odometry_msg(stamp, traj.positions[i], traj.orientations[i], traj.angular[i],
+                                             traj.linear[i]))
+        end = time.perf_counter() + 1.0
+        while time.perf_counter() < end:
+            rclpy.spin_once(node, timeout_sec=0.01)
+    finally:
+        tracker.send_signal(signal.SIGINT)
+        tracker.wait(30)
+        node.destroy_node()
+    lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
+    missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
+    return {"rate_hz": rate_hz, "duration_s": duration, "controller": ctrl, "latency_ms": stats(lat),
+            "missed_periods": missed, "odometry_sent": len(sent), "answered": len(lat)}
+
+
+def bench_rtf(system_name, tmp):
+    out = Path(tmp) / f"{system_name}.json"
+    ctrl = controller_for(system_name)
+    cmd = [str(BIN / "closed_loop"), "--system", system_name, "--duration", "30", "--bag",
+           str(Path(tmp) / f"{system_name}-bag"), "--json", str(out)] + ([] if ctrl == "policy" else ["--controller", ctrl])
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, cwd=tmp)
+    s = json.loads(out.read_text())
+    return {k: s[k] for k in ("controller", "real_time_factor", "wall_s", "steps", "latency_ms", "rms", "rms_settled",
+                              "process_wall_s")}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--systems", nargs="+", default=["particle", "astrobee", "quadrotor"])
+    ap.add_argument("--latency-systems", nargs="+", default=["quadrotor"])
+    ap.add_argument("--skip", nargs="*", default=[], choices=["step", "latency", "rtf"])
+    ap.add_argument("--json", default="")
+    args = ap.parse_args()
+    os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    from eqtrack_ros.ros import enable_compile_cache
+
+    enable_compile_cache()
+    res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+           "load_average_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
+    if "step" not in args.skip:
+        res["step"] = {s: bench_step(s) for s in args.systems}
+        print(json.dumps(res["step"], indent=1), flush=True)
+    if "latency" not in args.skip:
+        import rclpy
+
+        from eqtrack_ros.systems import make_system
+
+        rclpy.init()
+        try:
+            res["latency"] = {}
+            for s in args.latency_systems:
+                control_rate = 1.0 / make_system(s).dt
+                res["latency"][s] = [bench_latency(s, r, args.duration) for r in sorted({control_rate, 100.0})]
+                print(json.dumps(res["latency"][s], indent=1), flush=True)
+        finally:
+            rclpy.shutdown()
+    if "rtf" not in args.skip:
+        with tempfile.TemporaryDirectory() as tmp:
+            res["lockstep"] = {s: bench_rtf(s, tmp) for s in args.systems}
+        print(json.dumps(res["lockstep"], indent=1), flush=True)
+    res["load_average_end"] = os.getloadavg()
+    text = json.dumps(res, indent=2)
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
