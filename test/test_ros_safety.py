@@ -20,7 +20,7 @@ STALE = 0.3  # s
 
 
 @pytest.fixture(scope="module")
-def graph():
+def graph(tmp_path_factory):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
@@ -31,15 +31,16 @@ def graph():
 
     env = ros_env()
     use_domain(env)
+    bag = tmp_path_factory.mktemp("safety") / "bag"
     tracker = subprocess.Popen(
         [str(BIN / "tracker"), "--ros-args", "-p", "system:=quadrotor", "-p", "controller:=geometric",
-         "-p", f"stale_timeout:={STALE}", "-p", "diagnostics_period:=0.05"],
+         "-p", f"stale_timeout:={STALE}", "-p", "diagnostics_period:=0.05", "-p", f"log_bag:={bag}"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
     rclpy.init()
     node = rclpy.create_node("safety_test")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    g = {"node": node, "wrench": [], "rotors": [], "diag": [], "tracker": tracker}
+    g = {"node": node, "wrench": [], "rotors": [], "diag": [], "tracker": tracker, "bag": bag}
     g["pub_odom"] = node.create_publisher(Odometry, "odom", reliable)
     g["pub_ref"] = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
     node.create_subscription(WrenchStamped, "cmd_wrench", lambda m: g["wrench"].append((time.time(), m)), reliable)
@@ -51,11 +52,11 @@ def graph():
         assert time.monotonic() < deadline, "tracker did not come up"
         rclpy.spin_once(node, timeout_sec=0.1)
     yield g
-    tracker.send_signal(signal.SIGINT)
-    out, _ = tracker.communicate(timeout=30)
+    if tracker.poll() is None:
+        tracker.send_signal(signal.SIGINT)
+        tracker.communicate(timeout=30)
     node.destroy_node()
     rclpy.shutdown()
-    assert tracker.returncode == 0, out
 
 
 def spin(g, seconds):
@@ -99,6 +100,7 @@ def test_input_safety(graph):
         fields.update(bad)
         t_pub = time.time()
         g["pub_odom"].publish(convert.odometry_msg(k * dt_ns, **fields))
+        g.setdefault("sent", []).append(k * dt_ns)
         spin(g, dt)
         return t_pub
 
@@ -131,6 +133,7 @@ def test_input_safety(graph):
     # bad references: decreasing times, empty -> rejected, the previous one kept
     d = traj.__dict__
     g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**{**d, "times": traj.times[::-1].copy()})))
+    spin(g, 0.1)  # a latched (depth 1) publisher keeps only its newest reference for late readers
     empty = {key: (v[:0] if isinstance(v, np.ndarray) else v) for key, v in d.items()}
     g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**empty)))
     st, kv = keep_flying(lambda st, kv: int(kv["rejected.reference_empty"]) >= 1
@@ -149,7 +152,7 @@ def test_input_safety(graph):
     last_sent = send(k)
     spin(g, STALE + 0.5)
     fresh = g["wrench"][n_cmd:]
-    failsafe = [(t, m) for t, m in fresh if convert.time_ns(m.header.stamp) != k * dt_ns]
+    failsafe = [(t, m) for t, m in fresh if convert.time_ns(m.header.stamp) not in set(g["sent"])]
     assert failsafe, "no failsafe command while odometry was stale"
     first_stamp = convert.time_ns(failsafe[0][1].header.stamp) * 1e-9  # tracker clock (system time)
     # the tracker's own clock at the failsafe publication: timeout + at most one period (+ 50 ms for the
@@ -174,3 +177,25 @@ def test_input_safety(graph):
     for _, m in g["wrench"]:
         w = m.wrench
         assert np.all(np.isfinite([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]))
+
+
+def test_sigterm_finalises_the_tracker_bag(graph):
+    """The tracker's own bag (log_bag) is complete after SIGTERM: every command seen on the wire is in it."""
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.ros.bag import read_flight
+
+    g = graph
+    spin(g, 0.2)
+    g["tracker"].send_signal(signal.SIGTERM)
+    out, _ = g["tracker"].communicate(timeout=30)
+    assert g["tracker"].returncode == 0, out
+    spin(g, 0.2)
+    flight = read_flight(g["bag"])
+    on_wire = [convert.time_ns(m.header.stamp) for _, m in g["wrench"]]
+    # everything that was on the wire, rejected inputs included (replay needs them)
+    assert [o.stamp_ns for o in flight.odometry] == g["sent"]
+    assert flight.references == 3 and len(g["sent"]) > 30
+    # at most the messages of the last control period may be missing from the bag
+    missing = [s for s in on_wire if s not in set(flight.wrench_stamps_ns)]
+    assert len(missing) <= 2, missing
+    assert len(flight.rotors) >= len(on_wire) - 2

@@ -107,7 +107,8 @@ def Recorder(path, topics, node_name: str = "recorder", **node_kwargs):
             self._subs = []
             for name, msgtype in topics:
                 latched = name in LATCHED_TOPICS
-                qos = QoSProfile(depth=1 if latched else 100, reliability=ReliabilityPolicy.RELIABLE,
+                # deep reader queues: callbacks of a node sharing the executor (the tracker) may be busy
+                qos = QoSProfile(depth=10 if latched else 1000, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
                 resolved = self.resolve_topic_name(name)
                 self.writer.add_topic(resolved, msgtype, latched)

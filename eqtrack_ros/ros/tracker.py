@@ -80,6 +80,13 @@ class TrackerNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.latency_ms: list[float] = []
 
+        # the bag's subscriptions first, so they are matched no later than the tracker's own
+        self.recorder = None
+        if p["log_bag"]:
+            from .bag import Recorder, default_topics
+
+            self.recorder = Recorder(p["log_bag"], default_topics(system.name), node_name="tracker_recorder",
+                                     namespace=self.get_namespace())
         # reference first, odom last: a sim that waits for our odom subscription also finds the reference here
         self.sub_ref = self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
         self.pub_wrench = self.create_publisher(WrenchStamped, "cmd_wrench", RELIABLE)
@@ -163,13 +170,10 @@ def main(args=None):
         except StartupError as exc:
             print(f"tracker: error: {exc}", file=sys.stderr)
             return 2
-        log_bag = node.get_parameter("log_bag").value
         executor = rclpy.executors.SingleThreadedExecutor()
         executor.add_node(node)
-        if log_bag:
-            from .bag import Recorder, default_topics
-
-            recorder = Recorder(log_bag, default_topics(node.system.name), node_name="tracker_recorder")
+        recorder = node.recorder
+        if recorder is not None:
             executor.add_node(recorder)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
