@@ -1,4 +1,18 @@
-# PPO for the particle tracking MDP; used unchanged for all four particle variants.
+# PPO for the particle tracking MDP; used unchanged for all four particle variants (the paper's
+# controlled comparison).
+#
+# Deviations from the paper's public code (gamma 0.995, lr 3e-4, 4 minibatches x 5 epochs, 16-64 envs
+# x 512 steps, 3x64 / 6x128 networks, 10 M - 1 B steps), chosen to get deployable policies from a few
+# million steps on 2 CPU cores:
+#   * 256 envs x 32 steps per update (8192 samples), 8 epochs x 8 minibatches of 1024: many more
+#     gradient steps per sample;
+#   * gamma 0.99 (a 2-5 s horizon is enough to track), lr 1e-3 decaying linearly to 1e-4;
+#   * no value clipping (with returns of O(10-100) it stalled the critic), rewards x 0.1,
+#     running mean/std observation normalisation (identical for every variant, exported with the policy),
+#     truncation bootstrapped from V(obs_final);
+#   * 3x64 actor and critic for every system (the paper's 6x128 for rigid bodies is ~6x the compute
+#     per step on CPU; bench/train_throughput.py times both).
+# return_threshold: ~60 % of the converged full-reduction return (~335; a PD law scores ~340).
 total_steps: 2000000
 num_envs: 256
 num_steps: 32

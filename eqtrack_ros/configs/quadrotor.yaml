@@ -1,4 +1,20 @@
 # PPO for the quadrotor tracking MDP; used unchanged for both quadrotor variants.
+#
+# Deviations from the paper's public code (gamma 0.995, lr 3e-4, 4 minibatches x 5 epochs, 16-64 envs
+# x 512 steps, 3x64 / 6x128 networks, 10 M - 1 B steps), chosen to get deployable policies from a few
+# million steps on 2 CPU cores:
+#   * 256 envs x 32 steps per update (8192 samples), 8 epochs x 8 minibatches of 1024: many more
+#     gradient steps per sample;
+#   * gamma 0.99 (a 2-5 s horizon is enough to track), lr 1e-3 decaying linearly to 1e-4;
+#   * no value clipping (with returns of O(10-100) it stalled the critic), rewards x 0.1,
+#     running mean/std observation normalisation (identical for every variant, exported with the policy),
+#     truncation bootstrapped from V(obs_final);
+#   * 3x64 actor and critic for every system (the paper's 6x128 for rigid bodies is ~6x the compute
+#     per step on CPU; bench/train_throughput.py times both).
+#   * quadrotor: initial log-std -1.5 (std 0.22 in normalised thrust, ~0.4 N per rotor, vs ~1 N at
+#     -0.5); over the first 1.3 M steps both learned at about the same rate, so it is not critical;
+#     more steps (8 M): its return still rises at 3 M.
+# return_threshold: ~25 % of the geometric controller's return on the MDP (~197 in 5 s episodes).
 total_steps: 8000000
 num_envs: 256
 num_steps: 32
