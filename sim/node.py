@@ -4,7 +4,8 @@ Lockstep (default): publish odometry for stamp k, wait for the command answering
 header stamp == odom stamp; for the quadrotor the cmd_rotor_thrusts sent with it, matched through the
 mixer), step, repeat — deterministic and as fast as the nodes allow (`real_time_factor` > 0 throttles).
 A missing answer is waited for `lockstep_timeout` s (wall), then the last command is held (warning).
-Realtime (`lockstep: false`): a wall timer at dt / real_time_factor applies the latest command (ZOH).
+Realtime (`lockstep: false`): a wall timer at dt / real_time_factor applies the latest command (ZOH);
+the timer starts stepping once the first command has arrived (the vehicle is held until then).
 Before the first step it waits (if `wait_for_reference`) for the reference, whose first point is the
 default initial pose, and for a subscriber on `odom` and a publisher of the command topic.
 """
@@ -246,6 +247,7 @@ class SimNode(Node):
 
     def _apply(self, u) -> bool:
         ok = self.plant.command(u)
+        self.plant.commands_received += ok
         if not ok:
             self._warn_once("non_finite", "ignored a non-finite command; holding the last good one")
         return ok
@@ -263,7 +265,8 @@ class SimNode(Node):
                 self._start()
             return
         if not self.p["lockstep"]:
-            self.advance()
+            if self.plant.commands_received:  # the clock starts once the controller has answered
+                self.advance()
             return
         if self.pending is None:  # throttled: publish when due
             if now >= self.started_wall + self.k * self.system.dt / self.p["real_time_factor"]:

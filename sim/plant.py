@@ -42,6 +42,7 @@ class Plant:
         self.x = x0
         self.u = failsafe_command(system)  # held until the first command arrives (hover / zero wrench)
         self.ignored = 0
+        self.commands_received = 0
         # one compiled call per period: step, odometry arrays and a finiteness flag
         self._step = jax.jit(self._step_impl)
         self._odom = jax.jit(lambda x: self._observe(x))

@@ -131,3 +131,32 @@ def test_same_seed_same_commands(flights):
     assert len(ca) == len(a.odometry) > 100
     assert ca == cb
     assert [tuple(o.position) for o in a.odometry] == [tuple(o.position) for o in b.odometry]
+
+
+def test_realtime_flight_with_noise_and_disturbance(tmp_path):
+    """Realtime mode (wall timer at 4x) with odometry noise and a constant + random force: paced by the
+    sim's timer; every command on the wire is finite, within limits, and either answers an odometry
+    stamp or is the failsafe. No tracking or failsafe-count bound here: on this shared machine (load ~10
+    on 2 cores) the tracker is sometimes descheduled for > 0.5 s wall (= 2 s of sim time at 4x), which
+    correctly triggers the failsafe (measured: 0 to 2 episodes per flight) - lockstep flights carry the
+    tracking bounds."""
+    from eqtrack_ros.ros.bag import read_flight
+
+    if shipped_policy("particle") is None:
+        pytest.skip("no shipped particle policy yet")
+    s, _ = closed_loop(tmp_path, "particle", "--duration", "10", "--realtime", "--real-time-factor", "4",
+                       "--bag", str(tmp_path / "bag"), "--sim-param", "noise_position_std:=0.005",
+                       "--sim-param", "noise_velocity_std:=0.005", "--sim-param", "disturbance_force:=[0.1,-0.05,0.0]",
+                       "--sim-param", "disturbance_std:=0.05", env=ros_env())
+    assert s["lockstep"] is False and s["steps"] == 200
+    assert 1.0 < s["real_time_factor"] <= 4.4  # paced by the wall timer, not by the tracker
+    flight = read_flight(s["bag"])
+    odom = {o.stamp_ns for o in flight.odometry}
+    f = np.asarray(flight.wrench_force)
+    assert np.all(np.isfinite(f)) and np.all(np.abs(f) <= 1.0 + 1e-6)
+    answers = np.array([st in odom for st in flight.wrench_stamps_ns])
+    assert answers.sum() > 0.5 * s["steps"]
+    # commands answering no odometry sample are failsafe commands: zero force for the particle
+    # (the frozen sim clock can stamp a failsafe with the last odometry stamp, so check by value)
+    non_answers = f[~answers]
+    assert np.all(non_answers == 0.0)

@@ -211,7 +211,11 @@ def summarize(system_name: str, bag: Path, stats: dict) -> dict:
     def one(d):  # evaluate's schema for a single trajectory; JSON null where undefined (flight < settle)
         return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in d.items()}
 
-    failsafe = max((int(d.get("failsafe_count", 0)) for d in flight.diagnostics), default=0)
+    # failsafe episodes during the flight: the tracker going stale after the sim's last step is not one
+    final = max((int(d["accepted"]) for d in flight.diagnostics if "accepted" in d), default=0)
+    during = [d for d in flight.diagnostics if "accepted" in d and int(d["accepted"]) < final]
+    failsafe = max((int(d["failsafe_count"]) for d in during), default=0)
+    after = max((int(d.get("failsafe_count", 0)) for d in flight.diagnostics), default=0) > failsafe
     return {
         "system": system_name,
         "trajectories": 1,
@@ -225,6 +229,7 @@ def summarize(system_name: str, bag: Path, stats: dict) -> dict:
         "steps": stats["steps"],
         "lockstep_timeouts": stats["lockstep_timeouts"],
         "failsafe_count": failsafe,
+        "failsafe_after_end": after,
         "bag": str(bag),
         "messages": flight.counts,
     }
