@@ -149,7 +149,10 @@ def open_bag(path, recover: bool = False) -> Bag:
             raise BagError(f"{path}: not a rosbag2 bag: expected a bag directory (metadata.yaml + .mcap) "
                            f"or an MCAP file, but the file does not start with the MCAP magic")
         if not mcap_complete(path):
-            return _recovered_bag(path, [path], recover_forced=recover)
+            meta = path.parent / "metadata.yaml"
+            if meta.is_file() and not recover and path.name in meta.read_text(errors="replace"):
+                raise BagError(_truncated(path, meta))
+            return _recovered_bag(path, [path], recover_forced=recover or meta.is_file())
         return _indexed_bag(path)
     meta = path / "metadata.yaml"
     mcaps = sorted(path.glob("*.mcap"))
@@ -172,10 +175,14 @@ def open_bag(path, recover: bool = False) -> Bag:
         if not mcap_complete(f):
             if recover:
                 return _recovered_bag(path, files, recover_forced=True)
-            raise BagError(f"{f}: truncated: the MCAP file ends after {f.stat().st_size} bytes without its "
-                           f"footer (cut mid-record), although metadata.yaml says the bag was closed with "
-                           f"{_metadata_count(meta)} messages; pass --recover to read the messages before the cut")
+            raise BagError(_truncated(f, meta))
     return _indexed_bag(path)
+
+
+def _truncated(f: Path, meta: Path) -> str:
+    return (f"{f}: truncated: the MCAP file ends after {f.stat().st_size} bytes without its footer (cut "
+            f"mid-record), although {meta.name} says the bag was closed with {_metadata_count(meta)} "
+            f"messages; pass --recover to read the messages before the cut")
 
 
 def _metadata_count(meta: Path):
