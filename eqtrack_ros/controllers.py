@@ -74,9 +74,9 @@ class Gains:
 # Chosen by bench/tune_controllers.py (tuning seed 1000, 10 references x 100 s, the evaluation protocol
 # otherwise; grids, rule and results in BENCHMARKS.md "Evaluation").
 DEFAULT_GAINS: dict[tuple[str, str], Gains] = {
-    ("particle", "pd"): Gains(omega_p=3.0, zeta_p=1.0),
+    ("particle", "pd"): Gains(omega_p=2.0, zeta_p=1.0),
     ("astrobee", "geometric"): Gains(omega_p=1.2, zeta_p=1.0, omega_R=1.0, zeta_R=1.0),
-    ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=12.0, zeta_R=1.0),
+    ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=20.0, zeta_R=1.0),
 }
 
 

@@ -124,7 +124,7 @@ class Evaluation:
                 "rms": {k: v.tolist() for k, v in self.seed_rms(False).items()},
                 "rms_settled": {k: v.tolist() for k, v in self.seed_rms(True).items()},
             },
-            "diverged": int(np.sum(self.max_position_error_m > bound)),
+            "diverged": int(np.sum(~(self.max_position_error_m <= bound))),  # NaN counts as diverged
             "protocol": {
                 "duration_s": float(self.times[-1] - self.times[0] + self.system.dt),
                 "dt_s": float(self.system.dt),
@@ -156,11 +156,12 @@ def initial_states(system: System, x_d0, seed: int, scale: float = 1.0):
     return jax.vmap(scaled_offsets(system, scale).perturb)(keys, x_d0)
 
 
-def rollout(system: System, command, params, refs, x0, steps: int):
+def rollout(system: System, command, params, refs, x0, steps: int, timings: dict | None = None):
     """Closed loop of `command(params, s) -> u` for `steps` periods.
 
     params: pytree with a leading seed axis S (or None for one parameter-free controller, S = 1);
-    refs: batched Reference (N); x0: batched state (N). Returns ({field: (S, N, T)}, max |r - r_d| (S, N))."""
+    refs: batched Reference (N); x0: batched state (N). Returns ({field: (S, N, T)}, max |r - r_d| (S, N));
+    `timings` (if given) receives compile_s and run_s."""
     dt = system.dt
     times = jnp.arange(steps, dtype=jnp.float32) * dt
     seeded = params is not None
@@ -193,7 +194,13 @@ def rollout(system: System, command, params, refs, x0, steps: int):
         params = jnp.zeros((1,))
         inner = command
         command = lambda p, s: inner(None, s)  # noqa: E731
-    sq = jax.jit(program)(params, refs, x0)
+    t0 = time.perf_counter()
+    compiled = jax.jit(program).lower(params, refs, x0).compile()
+    t1 = time.perf_counter()
+    sq = jax.block_until_ready(compiled(params, refs, x0))
+    t2 = time.perf_counter()
+    if timings is not None:
+        timings.update(compile_s=t1 - t0, run_s=t2 - t1)
     sq = {k: np.asarray(v) for k, v in sq.items()}
     return sq, np.sqrt(np.max(sq["position_cm"], axis=-1)) / 100.0
 
@@ -216,9 +223,9 @@ def run(system: System, name: str, command, params, seeds, n: int = 20, duration
     x0 = initial_states(system, x_d0, seed, initial_scale)
     info["initial_scale"] = initial_scale
     steps = int(round(duration / system.dt))
-    t0 = time.perf_counter()
-    sq, max_err = rollout(system, command, params, refs, x0, steps)
-    info = {**info, "initial_state": "system.perturb (profile.initial offsets)", "rollout_s": time.perf_counter() - t0}
+    timings = {}
+    sq, max_err = rollout(system, command, params, refs, x0, steps, timings)
+    info = {**info, "initial_state": "system.perturb (profile.initial offsets)", **timings}
     times = np.arange(steps) * system.dt
     return Evaluation(system, name, list(seeds), times, sq, max_err, info=info)
 

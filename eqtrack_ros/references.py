@@ -351,13 +351,17 @@ def limit_excess(system: System, u):
 def lissajous_references(system: System, n: int, seed: int = 0, duration: float = 100.0, margin: float = 0.0):
     """n feasible Lissajous references (batched Reference), the same for a given (system, n, seed).
 
-    Candidates are drawn from PRNGKey(seed) in order; those whose u_d leaves the limits (shrunk by
-    `margin`, actuator units) anywhere on [0, duration] (checked every control period) are skipped."""
+    Candidate i is drawn with fold_in(PRNGKey(seed), i), in order; those whose u_d leaves the limits (shrunk
+    by `margin`, actuator units) anywhere on [0, duration] (checked every control period) are skipped, so the
+    first k references are the same whatever n >= k (the ROS reference publisher's draw `seed` is the
+    evaluation's first reference)."""
     key = jax.random.PRNGKey(seed)
     times = jnp.arange(0.0, duration + 1e-6, system.dt, dtype=jnp.float32)
     chosen, batch = [], max(2 * n, 8)
     for round_ in range(20):
-        refs = _draw(_Static(system), jax.random.split(jax.random.fold_in(key, round_), batch))
+        # candidate i uses fold_in(key, i): the k-th feasible reference does not depend on n
+        idx = jnp.arange(round_ * batch, (round_ + 1) * batch)
+        refs = _draw(_Static(system), jax.vmap(lambda i: jax.random.fold_in(key, i))(idx))
         excess = np.asarray(_batch_excess(refs, times))
         chosen += [index(refs, int(i)) for i in np.flatnonzero(excess <= -margin)]
         if len(chosen) >= n:
@@ -408,15 +412,17 @@ class Feasibility:
         )
 
 
-def check_feasibility(ref: Reference, duration: float | None = None, dt: float | None = None) -> Feasibility:
-    """Sample u_d(t) every dt (default: the control period) over [0, duration] and compare with the limits."""
+def check_feasibility(ref, duration: float | None = None, dt: float | None = None) -> Feasibility:
+    """Sample u_d(t) every dt (default: the control period) over [start, start + duration] and compare with
+    the limits; works for a Reference (start 0) and a SampledReference (start = its first time)."""
     system = ref.system
     dt = system.dt if dt is None else dt
     if duration is None:
         duration = float(ref.duration)
         if not math.isfinite(duration):
             raise ValueError("check_feasibility: an unbounded reference needs a duration")
-    times = jnp.arange(0.0, duration + 1e-6, dt, dtype=jnp.float32)
+    start = float(getattr(ref, "start", 0.0))
+    times = start + jnp.arange(0.0, duration + 1e-6, dt, dtype=jnp.float32)
     u = np.asarray(jax.jit(jax.vmap(ref.action))(times))
     lo, hi = np.asarray(system.u_lower), np.asarray(system.u_upper)
     excess = np.maximum(u - hi, lo - u)
@@ -641,6 +647,13 @@ class SampledReference:
     @property
     def duration(self):
         return self.times[-1] - self.times[0]
+
+    @property
+    def start(self):
+        return self.times[0]
+
+    def action(self, t):
+        return self.derivatives(t)[2]
 
     def __len__(self):
         return int(self.times.shape[0])

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import time
 from pathlib import Path
 
 from . import evaluate
-from .controllers import controller_names, make_controller
+from .controllers import DEFAULT_GAINS, controller_names, make_controller
 from .evaluate import FIELDS
 from .policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path
 from .quotients import FULL_REDUCTION, variant_names
@@ -57,12 +58,26 @@ def _curves(system: str, variant: str, runs: Path | None) -> Path | None:
     return next((c for c in cands if c.is_file()), None)
 
 
-def _cell(agg, k):
+def _cell(agg, k, significant: bool = False):
+    """Table I precision (cm: 1 decimal, rad: 2), or 3 significant digits for the small settled errors."""
     if k not in agg:
         return "-"
     m, s = agg[k]["mean"], agg[k]["std"]
+    if not math.isfinite(m):
+        return "nan"
+    if significant:
+        return f"{m:.3g} ± {s:.2g}"
     d = 1 if k in ("position_cm", "velocity_cm_s") else 2
-    return "nan" if not math.isfinite(m) else f"{m:.{d}f} ± {s:.{d}f}"
+    return f"{m:.{d}f} ± {s:.{d}f}"
+
+
+def _rel(path) -> str:
+    """A path relative to the repository when inside it (reports should not name a home directory)."""
+    root = SOURCE_POLICY_DIR.parent
+    try:
+        return Path(path).resolve().relative_to(root).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def _paper_cell(p, i):
@@ -81,14 +96,15 @@ def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log)
         d = _seed_dir(system_name, v, runs)
         try:
             if d is not None:
-                paths, source = evaluate.seed_policy_paths(d), f"{len(list(d.glob('seed_*.json')))} seeds in {d}"
+                paths = evaluate.seed_policy_paths(d)
+                source = f"{len(paths)} seeds in {_rel(d)}"
             else:
                 p = default_policy_path(system_name, v)
                 if not p.is_file():
-                    rows.append({"kind": "variant", "name": v, "missing": f"no policy ({p} not found)"})
+                    rows.append({"kind": "variant", "name": v, "missing": f"no policy ({_rel(p)} not found)"})
                     log(f"  {system_name}/{v}: no policy, skipped")
                     continue
-                paths, source = [p], f"shipped best seed only ({p.name})"
+                paths, source = [p], f"shipped best seed only ({_rel(p)})"
             t0 = time.perf_counter()
             ev = evaluate.evaluate_policies(system, paths, n, duration, seed, variant=v)
             ev.info["wall_s"] = time.perf_counter() - t0
@@ -205,7 +221,11 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
          "(`system.perturb`), no early termination. RMS over the full horizon (Table I) and over t ≥ 10 s",
          "(settled). Per training seed the RMS over its references, then mean ± std over seeds. Analytic",
          "controllers are deterministic: one \"seed\", std 0.", "",
-         f"Machine: {platform.machine()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}.", "",
+         f"Machine: {platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, jax CPU.", "",
+         "Analytic controllers' gains (natural frequency ω [rad/s], damping ζ; translational p, rotational R), "
+         "grid-searched on a separate tuning seed (BENCHMARKS.md, \"Evaluation\"): "
+         + "; ".join(f"{s_}/{c}: ω_p {g.omega_p:g}, ζ_p {g.zeta_p:g}" + (f", ω_R {g.omega_R:g}, ζ_R {g.zeta_R:g}" if g.omega_R else "")
+                     for (s_, c), g in DEFAULT_GAINS.items()) + ".", "",
          "## Table I: RMS tracking error on planned trajectories (full horizon)", "",
          "| System | G | r [cm] | v [cm/s] | R [rad] | ω [rad/s] | paper r | paper v | paper R | paper ω | seeds × refs |",
          "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -228,7 +248,7 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
                 L.append(f"| {s} | {r['name']} | — | | | | | {r['missing']} |")
                 continue
             agg = r["summary"]["rms_settled"]
-            L.append(f"| {s} | {r['name']} | " + " | ".join(_cell(agg, k) for k in FIELDS)
+            L.append(f"| {s} | {r['name']} | " + " | ".join(_cell(agg, k, significant=True) for k in FIELDS)
                      + f" | {r['summary']['diverged']} | {r['source']} |")
     L += ["", "## Goals (issue 4)", ""] + _goals(results)
     L += ["", "## Ours vs the paper, plainly (full-horizon means)", ""] + (_comparisons(results) or ["- no policy rows yet."])

@@ -31,8 +31,16 @@ SAMPLE = jax.jit(lambda r, t: r.sample(t))
 STATE = jax.jit(lambda r, t: r.state(t))
 
 
-def _fd(f, t, h=1e-2):
-    return (f(t + h) - f(t - h)) / (2 * h)
+EPS32 = float(np.finfo(np.float32).eps)
+
+
+def _assert_fd(f, t, expected, h=1e-2):
+    """Central difference of f at t equals `expected` to the resolution float32 allows:
+    32 ulps of |f| over 2h (round-off of the difference quotient), plus 0.1 % (O(h^2) truncation)."""
+    a, b = np.asarray(f(t + h), np.float64), np.asarray(f(t - h), np.float64)
+    expected = np.asarray(expected, np.float64)
+    tol = 32 * EPS32 * max(np.abs(a).max(), np.abs(b).max()) / (2 * h) + 1e-3 * np.abs(expected).max()
+    np.testing.assert_allclose((a - b) / (2 * h), expected, rtol=0, atol=tol)
 
 
 @pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
@@ -42,21 +50,19 @@ def test_lissajous_derivatives_match_finite_differences(refs, name):
         x, xdot, _ = DERIV(ref, t)
         st = lambda s: STATE(ref, s)  # noqa: E731
         if name == "particle":
-            np.testing.assert_allclose(_fd(lambda s: st(s).r, t), x.v, atol=2e-5)
-            np.testing.assert_allclose(_fd(lambda s: st(s).v, t), xdot, atol=2e-5)
+            _assert_fd(lambda s: st(s).r, t, x.v)
+            _assert_fd(lambda s: st(s).v, t, xdot)
             continue
-        # world velocity R v = dr/dt; body omega = vee(R^T dR/dt); twist rates
-        np.testing.assert_allclose(_fd(lambda s: st(s).r, t), x.R @ x.v, atol=3e-5)
-        w_fd = lie.so3_log(st(t - 1e-2).R.T @ st(t + 1e-2).R) / 2e-2
-        np.testing.assert_allclose(w_fd, x.w, atol=3e-5)
-        np.testing.assert_allclose(_fd(lambda s: st(s).w, t), xdot[:3], atol=3e-5)
-        np.testing.assert_allclose(_fd(lambda s: st(s).v, t), xdot[3:], atol=3e-5)
+        # world velocity R v = dr/dt; body omega from dR/dt = R hat(omega); twist rates
+        _assert_fd(lambda s: st(s).r, t, x.R @ x.v)
+        _assert_fd(lambda s: st(s).R, t, x.R @ lie.hat(x.w))
+        _assert_fd(lambda s: st(s).w, t, xdot[:3])
+        _assert_fd(lambda s: st(s).v, t, xdot[3:])
     # the curve's closed-form derivatives themselves
     c = ref.position
     d = c.derivatives(2.3, 4)
     for k in range(4):
-        np.testing.assert_allclose(_fd(lambda s: c.derivatives(s, 4)[k], 2.3, 1e-2), d[k + 1],
-                                   rtol=1e-3, atol=1e-5)
+        _assert_fd(lambda s: c.derivatives(s, 4)[k], 2.3, d[k + 1])
 
 
 def test_lissajous_ranges_follow_the_profile(refs):
@@ -73,6 +79,9 @@ def test_lissajous_ranges_follow_the_profile(refs):
     # same seed -> same references
     again = rf.lissajous_references(s, 4, seed=0, duration=30.0)
     np.testing.assert_array_equal(np.asarray(again.position.phase), np.asarray(batch.position.phase))
+    # the k-th reference does not depend on how many were asked for (the ROS publisher draws one)
+    one = rf.lissajous_references(s, 1, seed=0, duration=30.0)
+    np.testing.assert_array_equal(np.asarray(one.position.phase[0]), np.asarray(batch.position.phase[0]))
 
 
 @pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
@@ -251,14 +260,18 @@ def test_sampled_reference_interpolates_and_holds(refs, name):
         x1, u1 = sample(t)
         np.testing.assert_allclose(x1.r, x0.r, atol=1e-5)
         np.testing.assert_allclose(u1, u0, atol=1e-4)
-    for t in (0.05, 4.37):  # between points: close
+    h = 0.1
+    for t in (0.05, 4.37):  # between points: within the interpolation error bounds
         x0, u0 = SAMPLE(ref, t)
         x1, u1 = sample(t)
-        np.testing.assert_allclose(x1.r, x0.r, atol=1e-5)
+        np.testing.assert_allclose(x1.r, x0.r, atol=1e-5)  # cubic Hermite: h^4/384 max|r^(4)| ~ 1e-7 m
         np.testing.assert_allclose(s.world_velocity(x1), s.world_velocity(x0), atol=1e-3)
         np.testing.assert_allclose(u1, u0, atol=1e-3)
         if name != "particle":
-            assert float(lie.so3_angle(x1.R.T @ x0.R)) < 1e-4
+            # geodesic between two attitudes of the curve: off by <= h^2/8 max(|omega'| + |omega|^2)
+            _, xd, _ = DERIV(ref, t)
+            bound = h * h / 8 * 2 * (float(jnp.linalg.norm(xd[:3])) + float(jnp.sum(x0.w**2))) + 1e-5
+            assert float(lie.so3_angle(x1.R.T @ x0.R)) < bound
     # before the first / after the last point: the end points are held
     for t, k in ((-5.0, 0), (50.0, -1)):
         x1, _ = sample(t)
