@@ -108,12 +108,12 @@ def _write_config(path: Path, c: ppo.PPOConfig):
 def test_resume_reproduces_uninterrupted_run(tmp_path):
     conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 6))
     common = ["train", "--system", "particle", "--variant", "tr3", "--seeds", "2", "--config", str(conf),
-              "--checkpoint-every", "2", "--quiet"]
+              "--checkpoint-every", "2", "--quiet", "--check-envs", "0"]
     _run_cli(common + ["--out", str(tmp_path / "full")])
     _run_cli(common + ["--out", str(tmp_path / "cut"), "--stop-after", "2"])
     assert json.loads((tmp_path / "cut" / "checkpoint.json").read_text())["done_updates"] == 2
     assert not (tmp_path / "cut" / "policy.json").exists()
-    _run_cli(["train", "--resume", str(tmp_path / "cut"), "--quiet"])
+    _run_cli(["train", "--resume", str(tmp_path / "cut"), "--quiet", "--check-envs", "0"])
     for name in ("seed_0.npz", "seed_1.npz", "policy.npz"):
         with np.load(tmp_path / "full" / name) as a, np.load(tmp_path / "cut" / name) as b:
             assert a.files == b.files
@@ -131,7 +131,7 @@ def test_resume_reproduces_uninterrupted_run(tmp_path):
 def test_resume_refuses_a_different_run(tmp_path):
     conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 4))
     _run_cli(["train", "--system", "particle", "--variant", "tr3", "--seeds", "1", "--config", str(conf),
-              "--checkpoint-every", "1", "--quiet", "--out", str(tmp_path / "r"), "--stop-after", "1"])
+              "--checkpoint-every", "1", "--quiet", "--check-envs", "0", "--out", str(tmp_path / "r"), "--stop-after", "1"])
     meta = json.loads((tmp_path / "r" / "checkpoint.json").read_text())
     meta["profile_hash"] = "ffffffffffffffff"
     (tmp_path / "r" / "checkpoint.json").write_text(json.dumps(meta))

@@ -169,7 +169,7 @@ def default_chunk(num_updates: int) -> int:
 
 
 def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, chunk_updates=None,
-              resume=False, stop_after=None, progress=True) -> dict:
+              resume=False, stop_after=None, progress=True, check_envs: int = 128) -> dict:
     """Train (or resume) one (system, variant) over `seeds` into `out`; returns the run summary."""
     import jax
     from tqdm import tqdm
@@ -258,8 +258,10 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
             save_policy(out / "policy", env.system, env.variant, layers, log_std, mean, var, **kw)
     from ..policy import load_policy, update_metadata
 
-    check = mdp_check(load_policy(out / "policy.json", env.system), env.system)
-    update_metadata(out / "policy.json", training=dict(training_of(out / "policy.json"), mdp_check=check))
+    check = None
+    if check_envs > 0:
+        check = mdp_check(load_policy(out / "policy.json", env.system), env.system, envs=check_envs)
+        update_metadata(out / "policy.json", training=dict(training_of(out / "policy.json"), mdp_check=check))
     thr = steps_to_threshold(env_steps, metrics["episode_return"], c.return_threshold)
     summary = dict(
         run, git_commit=commit, train_seconds=round(train_seconds, 1),
@@ -330,7 +332,7 @@ def _cmd_train(args) -> int:
         c = ppo.load_config(path=out / "config.yaml")
         s = train_one(meta["system"], meta["variant"], meta["seeds"], meta["steps"], out, c,
                       chunk_updates=meta["chunk_updates"], resume=True, stop_after=args.stop_after,
-                      progress=not args.quiet)
+                      progress=not args.quiet, check_envs=args.check_envs)
         _report(s)
         return 0
     if not args.system:
@@ -353,7 +355,7 @@ def _cmd_train(args) -> int:
                 summaries[v] = done
             else:
                 summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, args.checkpoint_every,
-                                         progress=not args.quiet)
+                                         progress=not args.quiet, check_envs=args.check_envs)
             _report(summaries[v])
         fig = draw_fig1(args.system, out, variants, c.return_threshold)
         table = {v: {"steps_to_threshold": s["steps_to_threshold"], "final_mean_episode_return": s["final_mean_episode_return"],
@@ -364,7 +366,7 @@ def _cmd_train(args) -> int:
         return 0
     variant = get_variant(args.system, args.variant).name
     s = train_one(args.system, variant, seeds, steps, out, c, args.checkpoint_every, stop_after=args.stop_after,
-                  progress=not args.quiet)
+                  progress=not args.quiet, check_envs=args.check_envs)
     _report(s)
     return 0
 
@@ -420,6 +422,8 @@ def register(sub) -> None:
     p.add_argument("--stop-after", type=int, help=argparse_suppress())
     p.add_argument("--skip-done", action="store_true",
                    help="with --all-variants: reuse a variant's finished run with identical settings")
+    p.add_argument("--check-envs", type=int, default=128,
+                   help="envs of the deterministic check of the best policy after training (0: skip)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
