@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import jax.numpy as jnp
 
-from .base import ActionMap, Limits, ReferenceRanges, Rho, Termination
+from .base import ProfileBase
 from .rigid_body import RigidBody, RigidBodyCosts, RigidBodyInitial, RigidBodyState
 
 
@@ -18,20 +18,10 @@ class AstrobeePhysical:
 
 
 @dataclass(frozen=True)
-class AstrobeeProfile:
-    name: str
-    description: str
-    sources: dict[str, str]
+class AstrobeeProfile(ProfileBase):
     physical: AstrobeePhysical
-    limits: Limits
-    action: ActionMap
-    dt: float
-    substeps: int
     costs: RigidBodyCosts
-    rho: Rho
     initial: RigidBodyInitial
-    termination: Termination
-    reference: ReferenceRanges
 
 
 @dataclass(frozen=True)

@@ -60,6 +60,22 @@ class ReferenceRanges:
     yaw_amplitude: float = 0.0  # rad (Quadrotor yaw reference)
 
 
+@dataclass(frozen=True)
+class ProfileBase:
+    """Fields every system profile has; each system adds `physical`, `costs` and `initial`."""
+
+    name: str
+    description: str
+    sources: dict[str, str]  # where each physical constant comes from
+    limits: Limits
+    action: ActionMap
+    dt: float  # s, control period
+    substeps: int  # integration sub-steps per control period (zero-order hold on u)
+    rho: Rho
+    termination: Termination
+    reference: ReferenceRanges
+
+
 def as_array(values) -> jax.Array:
     return jnp.asarray(values, dtype=jnp.float32)
 

@@ -8,7 +8,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
-from .base import ActionMap, Limits, ReferenceRanges, Rho, System, Termination, alpha, as_array, uniform_from_normal
+from .base import ProfileBase, System, alpha, as_array, uniform_from_normal
 
 
 @jax.tree_util.register_dataclass
@@ -46,20 +46,10 @@ class PointMassInitial:
 
 
 @dataclass(frozen=True)
-class ParticleProfile:
-    name: str
-    description: str
-    sources: dict[str, str]
+class ParticleProfile(ProfileBase):
     physical: PointMassPhysical
-    limits: Limits
-    action: ActionMap
-    dt: float
-    substeps: int
     costs: PointMassCosts
-    rho: Rho
     initial: PointMassInitial
-    termination: Termination
-    reference: ReferenceRanges
 
 
 @dataclass(frozen=True)

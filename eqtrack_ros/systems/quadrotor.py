@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import jax.numpy as jnp
 
-from .base import ActionMap, Limits, ReferenceRanges, Rho, Termination
+from .base import ProfileBase
 from .rigid_body import RigidBody, RigidBodyCosts, RigidBodyInitial, RigidBodyState
 
 
@@ -21,20 +21,10 @@ class QuadrotorPhysical:
 
 
 @dataclass(frozen=True)
-class QuadrotorProfile:
-    name: str
-    description: str
-    sources: dict[str, str]
+class QuadrotorProfile(ProfileBase):
     physical: QuadrotorPhysical
-    limits: Limits
-    action: ActionMap
-    dt: float
-    substeps: int
     costs: RigidBodyCosts
-    rho: Rho
     initial: RigidBodyInitial
-    termination: Termination
-    reference: ReferenceRanges
 
 
 @dataclass(frozen=True)
