@@ -18,6 +18,14 @@ MARGIN = 1.5
 MEASURED_POSITION_CM = {"particle": {"rms": 13.06, "rms_settled": 0.057},
                         "astrobee": {"rms": None, "rms_settled": None},
                         "quadrotor": {"rms": None, "rms_settled": None}}
+# Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
+# flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
+ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.26}
+# Shipped policy files known to fail in closed loop (also offline, without ROS): xfail, so a new policy
+# (different weights) is held to the bound again.
+KNOWN_BAD = {"fcf9aa41d9eda045629c3fbd8eb76c3005bf6825223cc723917a44db7531202f":
+             "quadrotor/se2xr of bfa6f8c diverges within 2 s even from an exact initial state "
+             "(TrackerCore + plant offline too); the geometric baseline tracks at 3.3 cm on the same path"}
 SYSTEMS = list(MEASURED_POSITION_CM)
 
 
@@ -44,12 +52,19 @@ def test_flight_tracks_within_measured_bound(flights, system):
     assert s["controller"].startswith(f"policy:{system}/")
     assert s["steps"] == round(DURATION / {"particle": 0.05, "astrobee": 0.05, "quadrotor": 0.02}[system])
     assert s["lockstep_timeouts"] == 0 and s["failsafe_count"] == 0
+    import hashlib
+
+    digest = hashlib.sha256(shipped_policy(system).with_suffix(".npz").read_bytes()).hexdigest()
+    if digest in KNOWN_BAD:
+        pytest.xfail(KNOWN_BAD[digest] + f" (this flight: {s['rms']['position_cm']['mean']:.0f} cm)")
     measured = MEASURED_POSITION_CM[system]
-    for key in ("rms", "rms_settled"):
+    bounds = {key: MARGIN * measured[key] for key in measured if measured[key] is not None}
+    if not bounds:
+        assert ANALYTIC_POSITION_CM[system] is not None, f"no measured bound for {system}"
+        bounds = {"rms": 1.25 * MARGIN * ANALYTIC_POSITION_CM[system]}
+    for key, bound in bounds.items():
         value = s[key]["position_cm"]["mean"]
-        assert np.isfinite(value)
-        if measured[key] is not None:
-            assert value <= MARGIN * measured[key], (key, value, measured[key])
+        assert np.isfinite(value) and value <= bound, (key, value, bound)
     fields = {"position_cm", "velocity_cm_s"} | ({"rotation_rad", "angular_velocity_rad_s"}
                                                  if system != "particle" else set())
     assert set(s["rms"]) == fields and set(s["rms_settled"]) == fields
