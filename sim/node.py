@@ -147,6 +147,7 @@ class SimNode(Node):
         self.pending = stamp
         self.wrench_answer = None
         now = self._wall()
+        self.pending_since = now  # for the lockstep timeout (published_at is consumed by latency)
         self.published_at[stamp] = now
         if len(self.published_at) > 200:
             for s in sorted(self.published_at)[:100]:
@@ -272,7 +273,7 @@ class SimNode(Node):
             if now >= self.started_wall + self.k * self.system.dt / self.p["real_time_factor"]:
                 self.publish_odom()
             return
-        if now - self.published_at.get(self.pending, now) > self.p["lockstep_timeout"]:
+        if now - self.pending_since > self.p["lockstep_timeout"]:
             self.timeouts += 1
             self.get_logger().warning(f"no command for stamp {self.pending * 1e-9:.3f} s within "
                                       f"{self.p['lockstep_timeout']} s; holding the last command")

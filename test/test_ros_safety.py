@@ -199,3 +199,59 @@ def test_sigterm_finalises_the_tracker_bag(graph):
     missing = [s for s in on_wire if s not in set(flight.wrench_stamps_ns)]
     assert len(missing) <= 2, missing
     assert len(flight.rotors) >= len(on_wire) - 2
+
+
+def test_sim_ignores_non_finite_commands_and_times_out(tmp_path):
+    """Lockstep sim: NaN answers are ignored (last good command held), the lockstep timeout steps on,
+    the flight finishes with finite odometry."""
+    import json
+
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import Command
+
+    env = ros_env()
+    stats = tmp_path / "stats.json"
+    sim = subprocess.Popen(
+        [str(BIN / "sim"), "--ros-args", "-p", "system:=particle", "-p", "wait_for_reference:=false",
+         "-p", "duration:=1.0", "-p", "lockstep_timeout:=0.3", "-p", "start_delay:=0.1",
+         "-p", "initial_position:=[1.0,2.0,3.0]", "-p", f"stats_file:={stats}"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        node = rclpy.create_node("nan_commander", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(WrenchStamped, "cmd_wrench", reliable)
+        odoms = []
+
+        def answer(msg):
+            o = convert.odometry_from_msg(msg)
+            odoms.append(o)
+            k = len(odoms)
+            force = np.full(3, np.nan) if k % 5 == 0 else np.array([0.5, 0.0, 0.0])
+            pub.publish(convert.wrench_msg(Command(o.stamp, force, np.zeros(3), force, "test", o.stamp_ns)))
+
+        node.create_subscription(Odometry, "odom", answer, reliable)
+        end = time.monotonic() + 120
+        while sim.poll() is None and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        rclpy.shutdown(context=ctx)
+    out = sim.communicate(timeout=30)[0]
+    assert sim.returncode == 0, out
+    s = json.loads(stats.read_text())
+    nan_answers = sum(1 for k in range(1, len(odoms) + 1) if k % 5 == 0)
+    assert s["steps"] == 20 and len(odoms) == 20
+    assert s["ignored_commands"] == nan_answers == s["lockstep_timeouts"] == 4
+    assert "non-finite command" in out and "holding the last command" in out
+    for o in odoms:
+        assert np.all(np.isfinite(o.position)) and np.all(np.isfinite(o.linear))
+    # the held command (0.5 N on x) kept accelerating the 1 kg particle: v_x = 0.5 m/s^2 * t
+    assert odoms[-1].linear[0] == pytest.approx(0.5 * 19 * 0.05, rel=1e-4)
