@@ -314,7 +314,8 @@ def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.
 
 
 def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
-    """Error vs time for the best seed: mean ± std over trajectories; translational solid, rotational dashed."""
+    """Error vs time for the best seed: mean ± std over trajectories (log axis, band's lower edge clipped at
+    mean / 10); translational solid, rotational dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -330,7 +331,8 @@ def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
             mu, sd = e.mean(0), e.std(0)
             ls = "--" if k in ("rotation_rad", "angular_velocity_rad_s") else style
             (line,) = ax.plot(ev.times, mu, ls, lw=1.0, label=LABELS[k])
-            ax.fill_between(ev.times, np.maximum(mu - sd, 0), mu + sd, color=line.get_color(), alpha=0.2, lw=0)
+            # ± 1 std band; on the log axis its lower edge is clipped at mean / 10
+            ax.fill_between(ev.times, np.maximum(mu - sd, 0.1 * mu), mu + sd, color=line.get_color(), alpha=0.2, lw=0)
         ax.set_xlabel("t [s]")
         ax.set_yscale("log")
         ax.legend(fontsize=7, loc="upper right")

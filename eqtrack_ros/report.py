@@ -197,7 +197,10 @@ def _comparisons(results) -> list[str]:
                 ours, theirs = r["summary"]["rms"][k]["mean"], p[i][0]
                 word = "better" if ours < theirs else "worse"
                 parts.append(f"{names[i]} {ours:.3g} vs {theirs:.3g} ({word})")
-            lines.append(f"- {system_name} {GROUP_NAMES.get(r['name'], r['name'])}: " + "; ".join(parts) + ".")
+            div = r["summary"]["diverged"]
+            note = (f" Diverged (position error beyond the termination bound) on {div} of "
+                    f"{r['summary']['trajectories'] * r['summary']['seeds']} rollouts." if div else "")
+            lines.append(f"- {system_name} {GROUP_NAMES.get(r['name'], r['name'])}: " + "; ".join(parts) + "." + note)
     return lines
 
 
