@@ -315,7 +315,8 @@ def draw_fig1(system_name: str, out: Path, variants, threshold: float) -> Path:
         _, steps, ret = read_curves(out / v / "curves.csv")
         curves[v] = (steps, ret)
     path = out / f"fig1_{system_name}.png"
-    plot_curves(path, curves, f"{system_name}: mean episode return (mean ± std over seeds)", threshold)
+    n = max(r.shape[0] for _, r in curves.values())
+    plot_curves(path, curves, f"{system_name}: mean ± std over {n} seed(s)", threshold)
     return path
 
 
