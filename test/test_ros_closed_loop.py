@@ -15,8 +15,8 @@ pytestmark = pytest.mark.slow
 DURATION = 30.0
 MARGIN = 1.5
 # measured position RMS [cm] of the shipped policies in this flight (seed 0, offset 0.2 -0.2 0.1 m)
-MEASURED_POSITION_CM = {"particle": {"rms": 13.06, "rms_settled": 0.057},
-                        "astrobee": {"rms": None, "rms_settled": None},
+MEASURED_POSITION_CM = {"particle": {"rms": 5.23, "rms_settled": 0.0574},
+                        "astrobee": {"rms": 6.92, "rms_settled": 0.617},
                         "quadrotor": {"rms": None, "rms_settled": None}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
