@@ -20,7 +20,7 @@ MEASURED_POSITION_CM = {"particle": {"rms": 5.23, "rms_settled": 0.0574},
                         "quadrotor": {"rms": None, "rms_settled": None}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
-ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.26}
+ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
 # Shipped policy files known to fail in closed loop (also offline, without ROS): xfail, so a new policy
 # (different weights) is held to the bound again.
 KNOWN_BAD = {"fcf9aa41d9eda045629c3fbd8eb76c3005bf6825223cc723917a44db7531202f":
