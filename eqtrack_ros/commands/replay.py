@@ -18,6 +18,9 @@ def _cmd_replay(args) -> int:
 
         return play([args.bag, *args.play_args])
     from ..replay import format_report, replay_offline
+    from ..ros import enable_compile_cache
+
+    enable_compile_cache()  # the same control step as the tracker node: reuse its compilations
 
     try:
         report = replay_offline(args.bag, policy=args.policy, controller=args.controller, namespace=args.namespace,
