@@ -288,6 +288,15 @@ def seed_policy_paths(directory) -> list[Path]:
     return other
 
 
+def shipped_seed_dir(system_name: str, variant: str, runs=None) -> Path | None:
+    """A directory with the per-seed policies of (system, variant): RUNS/<system>/<variant>/ (when given),
+    else policies/<system>/<variant>/ when the training seeds are shipped; None when neither has seeds."""
+    from .policy import SOURCE_POLICY_DIR
+
+    cands = ([Path(runs) / system_name / variant] if runs else []) + [SOURCE_POLICY_DIR / system_name / variant]
+    return next((d for d in cands if d.is_dir() and any(d.glob("seed_*.json"))), None)
+
+
 def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.0, seed: int = 0,
                       reference_file=None, variant: str | None = None, initial_scale: float = 1.0) -> Evaluation:
     """Policies (one per training seed) of one variant, rolled out together."""

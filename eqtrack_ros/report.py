@@ -42,11 +42,7 @@ GOAL_EVAL_S = 60.0
 
 def _seed_dir(system: str, variant: str, runs: Path | None) -> Path | None:
     """Where the per-seed policies of (system, variant) live, if anywhere."""
-    cands = ([runs / system / variant] if runs else []) + [SOURCE_POLICY_DIR / system / variant]
-    for d in cands:
-        if d.is_dir() and any(d.glob("seed_*.json")):
-            return d
-    return None
+    return evaluate.shipped_seed_dir(system, variant, runs)
 
 
 def _curves(system: str, variant: str, runs: Path | None) -> Path | None:

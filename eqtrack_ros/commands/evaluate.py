@@ -40,8 +40,11 @@ def _cmd_evaluate(args) -> int:
 
         ev = evaluate.evaluate_controller(make_controller(system, args.controller), **common)
     else:
-        if args.seeds_dir:
-            paths = evaluate.seed_policy_paths(args.seeds_dir)
+        seeds_dir = args.seeds_dir
+        if not seeds_dir and not args.policy and args.variant:
+            seeds_dir = evaluate.shipped_seed_dir(system.name, args.variant)  # shipped training seeds, if any
+        if seeds_dir:
+            paths = evaluate.seed_policy_paths(seeds_dir)
         else:
             paths = [Path(args.policy) if args.policy else default_policy_path(system.name, args.variant)]
         ev = evaluate.evaluate_policies(system, paths, variant=args.variant, **common)
@@ -80,7 +83,8 @@ def _common(p) -> None:
 def register(sub) -> None:
     p = sub.add_parser("evaluate", help="zero-shot tracking RMS of a policy (over seeds) or an analytic controller")
     p.add_argument("--system", required=True, help="particle | astrobee | quadrotor")
-    p.add_argument("--variant", help="policy variant (default policy file: policies/<system>/<variant>.json)")
+    p.add_argument("--variant", help="policy variant; alone: the shipped seeds policies/<system>/<variant>/seed_*.json "
+                                     "if present, else the shipped best seed policies/<system>/<variant>.json")
     p.add_argument("--policy", help="one policy file (.json/.npz/stem)")
     p.add_argument("--seeds-dir", help="directory of per-seed policies (seed_<k>.json, as `eqtrack train` writes)")
     p.add_argument("--controller", help="analytic controller: particle pd | astrobee geometric | quadrotor geometric")
