@@ -126,16 +126,11 @@ def test_resume_reproduces_uninterrupted_run(tmp_path):
 
     p = load_policy(tmp_path / "cut" / "policy.json")
     assert p.metadata["training"]["env_steps"] == 16 * 8 * 6
-
-
-def test_resume_refuses_a_different_run(tmp_path):
-    conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 4))
-    _run_cli(["train", "--system", "particle", "--variant", "tr3", "--seeds", "1", "--config", str(conf),
-              "--checkpoint-every", "1", "--quiet", "--check-envs", "0", "--out", str(tmp_path / "r"), "--stop-after", "1"])
-    meta = json.loads((tmp_path / "r" / "checkpoint.json").read_text())
+    # a checkpoint from another profile is refused (exit status 2, nothing trained)
+    meta = json.loads((tmp_path / "cut" / "checkpoint.json").read_text())
     meta["profile_hash"] = "ffffffffffffffff"
-    (tmp_path / "r" / "checkpoint.json").write_text(json.dumps(meta))
-    assert eqtrack(["train", "--resume", str(tmp_path / "r"), "--quiet"]) == 2
+    (tmp_path / "cut" / "checkpoint.json").write_text(json.dumps(meta))
+    assert eqtrack(["train", "--resume", str(tmp_path / "cut"), "--quiet", "--check-envs", "0"]) == 2
 
 
 def test_config_rejects_unknown_keys(tmp_path):
@@ -169,14 +164,16 @@ _DEVICE_SCRIPT = textwrap.dedent(
 def test_two_devices_equal_one(tmp_path):
     script = tmp_path / "run.py"
     script.write_text(_DEVICE_SCRIPT)
-    results = {}
-    for n in (1, 2):
+    procs, results = {}, {}
+    for n in (1, 2):  # both at once: the two cores each take one
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
                    PYTHONPATH=os.pathsep.join([str(ROOT / "test"), str(ROOT)]))
-        out = tmp_path / f"d{n}.npz"
-        proc = subprocess.run([sys.executable, str(script), str(out)], env=env, capture_output=True, text=True, timeout=300)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        results[n] = dict(np.load(out))
+        procs[n] = subprocess.Popen([sys.executable, str(script), str(tmp_path / f"d{n}.npz")], env=env,
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for n, proc in procs.items():
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err[-3000:]
+        results[n] = dict(np.load(tmp_path / f"d{n}.npz"))
     assert int(results[1]["devices"]) == 1 and int(results[2]["devices"]) == 2
     for k in results[1]:
         if k != "devices":
