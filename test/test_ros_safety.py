@@ -91,6 +91,7 @@ def test_input_safety(graph):
     dt, dt_ns = system.dt, int(round(system.dt * 1e9))
     traj = planned_trajectory(system, seed=0, duration=20.0)
     g["pub_ref"].publish(convert.reference_msg(traj))
+    g["references"] = 1
     st, kv = wait_diag(g, lambda st, kv: kv["reference"] == f"{len(traj.times)} points", 120.0)
     assert kv["reference"] == f"{len(traj.times)} points" and kv["mode"] == "waiting"
 
@@ -136,6 +137,7 @@ def test_input_safety(graph):
     spin(g, 0.1)  # a latched (depth 1) publisher keeps only its newest reference for late readers
     empty = {key: (v[:0] if isinstance(v, np.ndarray) else v) for key, v in d.items()}
     g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**empty)))
+    g["references"] = 3
     st, kv = keep_flying(lambda st, kv: int(kv["rejected.reference_empty"]) >= 1
                          and int(kv["rejected.reference_times"]) >= 1)
     assert nan_stamp not in stamps() and zero_q_stamp not in stamps()
@@ -184,7 +186,17 @@ def test_sigterm_finalises_the_tracker_bag(graph):
     from eqtrack_ros.ros import convert
     from eqtrack_ros.ros.bag import read_flight
 
+    from eqtrack_ros.runtime import planned_trajectory
+    from eqtrack_ros.systems import make_system
+
     g = graph
+    traj = planned_trajectory(make_system("quadrotor"), seed=0, duration=2.0)
+    base = 10**9 * 1000  # after any stamp of the other test
+    for k in range(10):  # this test's own odometry, so it also runs alone
+        g["pub_odom"].publish(convert.odometry_msg(base + k * 20_000_000, traj.positions[k], traj.orientations[k],
+                                                   traj.angular[k], traj.linear[k]))
+        g.setdefault("sent", []).append(base + k * 20_000_000)
+        spin(g, 0.02)
     spin(g, 0.2)
     g["tracker"].send_signal(signal.SIGTERM)
     out, _ = g["tracker"].communicate(timeout=30)
@@ -194,7 +206,8 @@ def test_sigterm_finalises_the_tracker_bag(graph):
     on_wire = [convert.time_ns(m.header.stamp) for _, m in g["wrench"]]
     # everything that was on the wire, rejected inputs included (replay needs them)
     assert [o.stamp_ns for o in flight.odometry] == g["sent"]
-    assert flight.references == 3 and len(g["sent"]) > 30
+    assert flight.references == g.get("references", 0) and len(g["sent"]) >= 10
+    assert base + 9 * 20_000_000 in set(flight.wrench_stamps_ns)
     # at most the messages of the last control period may be missing from the bag
     missing = [s for s in on_wire if s not in set(flight.wrench_stamps_ns)]
     assert len(missing) <= 2, missing
