@@ -288,6 +288,16 @@ def seed_policy_paths(directory) -> list[Path]:
     return other
 
 
+def display_path(path) -> str:
+    """A path relative to the repository when inside it (results should not name a home directory)."""
+    from .policy import SOURCE_POLICY_DIR
+
+    try:
+        return Path(path).resolve().relative_to(SOURCE_POLICY_DIR.parent).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def shipped_seed_dir(system_name: str, variant: str, runs=None) -> Path | None:
     """A directory with the per-seed policies of (system, variant): RUNS/<system>/<variant>/ (when given),
     else policies/<system>/<variant>/ when the training seeds are shipped; None when neither has seeds."""
@@ -313,7 +323,7 @@ def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.
     labels = [p.metadata.get("training", {}).get("seed", p.path.stem) for p in policies]
     ev = run(system, f"policy:{policies[0].variant.key}", command_for(system), params, labels, n, duration, seed,
              reference_file, initial_scale)
-    ev.info["policies"] = [str(p.path) for p in policies]
+    ev.info["policies"] = [display_path(p.path) for p in policies]
     return ev
 
 

@@ -67,13 +67,7 @@ def _cell(agg, k, significant: bool = False):
     return f"{m:.{d}f} ± {s:.{d}f}"
 
 
-def _rel(path) -> str:
-    """A path relative to the repository when inside it (reports should not name a home directory)."""
-    root = SOURCE_POLICY_DIR.parent
-    try:
-        return Path(path).resolve().relative_to(root).as_posix()
-    except ValueError:
-        return str(path)
+_rel = evaluate.display_path
 
 
 def _paper_cell(p, i):
@@ -275,6 +269,6 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
     text = "\n".join(L) + "\n"
     out.write_text(text)
     (figures / "report.json").write_text(json.dumps(
-        {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": str(r["plot"])} if "plot" in r else {})
+        {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": _rel(r["plot"])} if "plot" in r else {})
              for r in rows] for s, (_, rows) in results.items()}, indent=2, default=str) + "\n")
     return text
