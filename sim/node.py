@@ -44,6 +44,7 @@ PARAMETERS = (
     ("real_time_factor", 0.0, _D, "sim s per wall s; 0 = as fast as possible (lockstep only)"),
     ("duration", 0.0, _D, "s of sim time to fly, then exit; 0 = forever"),
     ("wait_for_reference", True, _B, "start only once a reference arrived (its first point = initial pose)"),
+    ("min_subscribers", 1, _I, "start once odom has this many subscribers (closed_loop: tracker + recorder)"),
     ("start_delay", 0.5, _D, "s (wall) to wait after everything is connected, before the first step"),
     ("initial_position", [0.0], _DA, "m, world; [0.0] (one value) = the reference's first point"),
     ("initial_offset", [0.0, 0.0, 0.0], _DA, "m, added to the initial position"),
@@ -116,7 +117,7 @@ class SimNode(Node):
     def _ready(self) -> bool:
         if self.p["wait_for_reference"] and self.reference_pose is None:
             return False
-        return self.count_subscribers(self.pub_odom.topic_name) > 0 and self.count_publishers(
+        return self.count_subscribers(self.pub_odom.topic_name) >= self.p["min_subscribers"] and self.count_publishers(
             self.resolve_topic_name(self.cmd_topic)) > 0
 
     def _start(self):
