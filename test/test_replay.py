@@ -373,18 +373,14 @@ def test_player_timing_offset_and_clock():
     assert [e[2] for e in sent] == [m.data for m in plan]  # bytes as recorded, in order
     for (_, wall, _), m in zip(sent, plan):  # never earlier than the recorded timing scaled by the rate
         assert wall - start >= (m.log_time_ns - plan[0].log_time_ns) * 1e-9 / rate - 1e-3
-    # /clock: before each message, the message's log time; non-decreasing
+    # /clock: non-decreasing, and right before each message it carries that message's log time
     clocks = [e[2] for e in node.log if e[0] == "clock"]
-    assert clocks == sorted(clocks)
+    assert clocks == sorted(clocks) and len(clocks) > len(plan)  # also ticks between messages
+    k = 0
     for i, e in enumerate(node.log):
         if e[0] == "msg":
-            assert node.log[i - 1][0] == "clock"
-    last_clock = {}
-    for e in node.log:
-        if e[0] == "clock":
-            last_clock["t"] = e[2]
-        else:
-            assert last_clock["t"] == next(m.log_time_ns for m in plan if m.data is e[2] or m.data == e[2])
+            assert node.log[i - 1][0] == "clock" and node.log[i - 1][2] == plan[k].log_time_ns
+            k += 1
 
 
 def test_unknown_types_are_skipped_with_a_warning(tmp_path):
@@ -543,9 +539,10 @@ def test_online_replay_into_running_trackers(tmp_path):
         odoms = {s: player(s, "odom", "--rate", "0.5") for s in SYSTEMS}
         for s in SYSTEMS:
             wait_ok(s, "odom", odoms[s])
+        expected = {s: len({st for _, st, _, _ in flights[s].wrench}) for s in SYSTEMS}  # one per odometry
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and any(
-                len(listener.messages(f"/{s}/cmd_wrench")) < len(flights[s].wrench) for s in SYSTEMS):
+                len(listener.messages(f"/{s}/cmd_wrench")) < expected[s] for s in SYSTEMS):
             time.sleep(0.1)
     finally:
         for p in procs:
