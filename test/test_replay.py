@@ -365,10 +365,10 @@ def test_player_timing_offset_and_clock():
     t0 = msgs[0].log_time_ns + int(offset * 1e9)
     assert plan[0].topic == "/reference" and plan[0].data == msgs[0].data  # the latched one survives the offset
     assert [m.data for m in plan[1:]] == [m.data for m in msgs if m.log_time_ns >= t0]
-    rate = 10.0
+    rate = 2.0  # 25 ms wall between odometry messages, /clock every 5 ms in between
     node = _FakeNode(["/odom", "/reference"])
     start = time.monotonic()
-    assert play(node, plan, rate, clock_hz=50.0) == len(plan)
+    assert play(node, plan, rate, clock_hz=200.0) == len(plan)
     sent = [e for e in node.log if e[0] == "msg"]
     assert [e[2] for e in sent] == [m.data for m in plan]  # bytes as recorded, in order
     for (_, wall, _), m in zip(sent, plan):  # never earlier than the recorded timing scaled by the rate
@@ -381,6 +381,8 @@ def test_player_timing_offset_and_clock():
         if e[0] == "msg":
             assert node.log[i - 1][0] == "clock" and node.log[i - 1][2] == plan[k].log_time_ns
             k += 1
+        elif 0 < k < len(plan):  # a tick between messages k-1 and k: bag time between theirs
+            assert plan[k - 1].log_time_ns <= e[2] <= plan[k].log_time_ns
 
 
 def test_unknown_types_are_skipped_with_a_warning(tmp_path):

@@ -120,7 +120,7 @@ def play(node, plan, rate: float, clock_hz) -> int:
     t_first = plan[0].log_time_ns
     wall0 = time.monotonic()
     period = 1.0 / clock_hz if clock_hz else None
-    n = 0
+    n, clock = 0, t_first
     for m in plan:
         pub = node.pubs.get(m.topic)
         if pub is None:
@@ -130,11 +130,13 @@ def play(node, plan, rate: float, clock_hz) -> int:
             now = time.monotonic()
             if now >= due:
                 break
-            step = due - now if period is None else min(due - now, period)
-            time.sleep(step)
-            if period is not None and time.monotonic() < due:
-                node.publish_clock(t_first + int((time.monotonic() - wall0) * rate * 1e9))
-        node.publish_clock(m.log_time_ns)
+            time.sleep(due - now if period is None else min(due - now, period))
+            now = time.monotonic()
+            if period is not None and now < due:  # bag time now, between the last message's and this one's
+                clock = min(max(clock, t_first + int((now - wall0) * rate * 1e9)), m.log_time_ns)
+                node.publish_clock(clock)
+        clock = m.log_time_ns
+        node.publish_clock(clock)
         pub.publish(m.data)  # serialized bytes: rclpy publishes them raw, unchanged
         n += 1
         if m.topic in node.latched:  # state-like (a reference): hand it over before what depends on it
