@@ -1,4 +1,4 @@
-"""`eqtrack replay --offline BAG`: recompute a recorded flight's commands; `eqtrack replay BAG`: play it."""
+"""`eqtrack replay --offline BAG`: recompute a recorded flight's commands (online playback: `replay`)."""
 
 from __future__ import annotations
 
@@ -11,12 +11,9 @@ def _cmd_replay(args) -> int:
     from ..ros.bag import BagError
 
     if not args.offline:
-        if args.policy or args.controller or args.json or args.plots or args.tolerance is not None:
-            print("eqtrack replay: --policy/--controller/--json/--plots/--tolerance need --offline", file=sys.stderr)
-            return 2
-        from ..ros.replay import main as play  # rclpy only here
-
-        return play([args.bag, *args.play_args])
+        print("eqtrack replay: online playback is the `replay` executable (replay BAG [--rate R] [--clock] ...); "
+              "`eqtrack replay` needs --offline", file=sys.stderr)
+        return 2
     from ..replay import format_report, replay_offline
     from ..ros import enable_compile_cache
 
@@ -48,9 +45,10 @@ def _nan_free(obj):
 
 
 def register(sub) -> None:
-    p = sub.add_parser("replay", help="replay a rosbag2-MCAP bag: --offline recomputes and compares the commands",
-                       description="Without --offline, plays the bag into ROS (as the `replay` executable; "
-                                   "extra player options after the bag, e.g. --rate 2 --clock).")
+    p = sub.add_parser("replay", help="replay a rosbag2-MCAP bag offline: recompute and compare the commands",
+                       description="Recomputes what the tracker's control step commands for each recorded odometry "
+                                   "message and compares with the recorded commands. Online playback into ROS is "
+                                   "the `replay` executable.")
     p.add_argument("bag", help="bag directory (metadata.yaml + .mcap) or .mcap file")
     p.add_argument("--offline", action="store_true", help="recompute TrackerCore's commands (no ROS graph)")
     g = p.add_mutually_exclusive_group()
@@ -63,5 +61,4 @@ def register(sub) -> None:
     p.add_argument("--plots", default="", help="directory for command and tracking-error plots")
     p.add_argument("--tolerance", type=float, default=None,
                    help="exit 1 when an actuator command differs by more than this (regression check)")
-    p.add_argument("play_args", nargs="*", help="(online) options passed to the player")
     p.set_defaults(func=_cmd_replay)
