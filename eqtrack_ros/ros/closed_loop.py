@@ -105,7 +105,10 @@ def fly(args) -> dict:
     trk_p = {"system": args.system, "controller": args.controller, "variant": args.variant,
              "policy": args.policy, **sim_time}
     if args.lockstep:
-        trk_p["stale_timeout"] = 2.0  # wall s: lockstep gaps are the tracker's own compute, not lost odometry
+        # wall-clock gaps in lockstep are scheduling stalls of these processes, not lost odometry: generous
+        # timeouts keep loaded-machine flights deterministic while a real hang still shows
+        trk_p["stale_timeout"] = 10.0
+        sim_p["lockstep_timeout"] = 10.0
 
     def extra(items):
         return [a for item in items for a in ("-p", item)]
