@@ -34,7 +34,7 @@ from .ros.bag import BagError, typestore
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_LEN = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
-_CHUNK, _SCHEMA, _CHANNEL, _MESSAGE = 0x06, 0x03, 0x04, 0x05
+_CHUNK, _MESSAGE = 0x06, 0x05  # MCAP record opcodes
 
 
 @dataclass(frozen=True)

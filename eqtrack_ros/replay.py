@@ -335,7 +335,7 @@ def write_plots(system, series, times, x, x_d, out: Path, stem: str) -> list[str
         ax.set_ylabel(name, fontsize=8)
     axes[0, 0].legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("odometry stamp [s]")
-    fig.suptitle(f"{stem}: {system.name} commands, recorded vs recomputed")
+    fig.suptitle(f"{stem} ({system.name}): commands, recorded vs recomputed")
     fig.tight_layout()
     p = out / f"{stem}_commands.png"
     fig.savefig(p, dpi=100)
@@ -348,7 +348,7 @@ def write_plots(system, series, times, x, x_d, out: Path, stem: str) -> list[str
         ax.plot(times, np.sqrt(v), lw=1.0)
         ax.set_ylabel(k, fontsize=8)
     axes[-1, 0].set_xlabel("odometry stamp [s]")
-    fig.suptitle(f"{stem}: {system.name} tracking error (recorded flight)")
+    fig.suptitle(f"{stem} ({system.name}): tracking error of the recorded flight")
     fig.tight_layout()
     p = out / f"{stem}_tracking_error.png"
     fig.savefig(p, dpi=100)

@@ -581,7 +581,9 @@ def test_online_replay_into_running_trackers(tmp_path):
 def test_closed_loop_bag_round_trips(tmp_path):
     """Every message closed_loop's recorder wrote equals what went over the wire (an independent
     subscriber's bytes), read back by rosbags and by mcap's own reader; and replays offline exactly."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from mcap.reader import make_reader
+    from rclpy.serialization import deserialize_message
 
     from eqtrack_ros.bagfile import open_bag
     from eqtrack_ros.policy import default_policy_path
@@ -615,10 +617,19 @@ def test_closed_loop_bag_round_trips(tmp_path):
     for name, _, _ in topics:
         recorded, wire = rosbags_rows[name], listener.messages(name)
         assert recorded, name
-        if name == "/diagnostics":  # periodic from tracker start to stop: the recording is a contiguous run
-            # (while waiting, consecutive diagnostics are byte-identical: try every alignment)
-            n = len(recorded)
-            assert any(wire[i: i + n] == recorded for i in range(len(wire) - n + 1)), (name, len(wire), n)
+        if name == "/diagnostics":
+            # periodic from tracker start to stop, so this listener may have joined after the recorder: the
+            # recording, less a head of pre-flight ('waiting') messages the listener missed, is a contiguous
+            # run of what the listener got (consecutive 'waiting' messages are byte-identical: try all)
+            def run_of(seq):
+                return any(wire[i: i + len(seq)] == seq for i in range(len(wire) - len(seq) + 1))
+
+            head = next((a for a in range(len(recorded)) if run_of(recorded[a:])), None)
+            assert head is not None, (name, len(wire), len(recorded))
+            modes = [{kv.key: kv.value for kv in deserialize_message(d, DiagnosticArray).status[0].values}["mode"]
+                     for d in recorded[:head]]
+            assert set(modes) <= {"waiting"}, modes
+            assert len(recorded) - head >= 4  # both hold the 3 s start delay and the flight (0.5 s periods)
         elif name == "/cmd_wrench":  # closed_loop stops the recorder first; the tracker's failsafe follows
             assert wire[: len(recorded)] == recorded, (name, len(wire), len(recorded))
             assert len(recorded) >= len(rosbags_rows["/odom"])
