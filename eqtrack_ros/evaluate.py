@@ -33,12 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import lie, references
+from . import references
+from .metrics import FIELDS, SETTLE_S
+from .metrics import sample_squared_errors as squared_errors
 from .systems import System
 from .tracking import TrackingState
 
-SETTLE_S = 10.0
-FIELDS = ("position_cm", "velocity_cm_s", "rotation_rad", "angular_velocity_rad_s")
 LABELS = {
     "position_cm": "r [cm]",
     "velocity_cm_s": "v [cm/s]",
@@ -49,18 +49,6 @@ LABELS = {
 
 def fields_for(system: System) -> tuple[str, ...]:
     return FIELDS[:2] if system.name == "particle" else FIELDS
-
-
-def squared_errors(system: System, x, x_d) -> dict:
-    """Squared tracking errors of one sample (jax): position [cm^2], velocity [(cm/s)^2], rotation, angular velocity."""
-    out = {
-        "position_cm": jnp.sum((100.0 * (system.position(x) - system.position(x_d))) ** 2),
-        "velocity_cm_s": jnp.sum((100.0 * (system.world_velocity(x) - system.world_velocity(x_d))) ** 2),
-    }
-    if system.name != "particle":
-        out["rotation_rad"] = lie.so3_angle(x.R.T @ x_d.R) ** 2
-        out["angular_velocity_rad_s"] = jnp.sum((x.w - x_d.w) ** 2)
-    return out
 
 
 def rms(sq, axis=-1):

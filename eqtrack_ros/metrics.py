@@ -20,19 +20,21 @@ SETTLE_S = 10.0
 FIELDS = ("position_cm", "velocity_cm_s", "rotation_rad", "angular_velocity_rad_s")
 
 
+def sample_squared_errors(system, x, x_d) -> dict:
+    """Squared errors of ONE sample (jax-traceable): position [cm^2], velocity [(cm/s)^2], rotation, ω."""
+    out = {
+        "position_cm": jnp.sum((100.0 * (system.position(x) - system.position(x_d))) ** 2),
+        "velocity_cm_s": jnp.sum((100.0 * (system.world_velocity(x) - system.world_velocity(x_d))) ** 2),
+    }
+    if system.name != "particle":
+        out["rotation_rad"] = lie.so3_angle(x.R.T @ x_d.R) ** 2
+        out["angular_velocity_rad_s"] = jnp.sum((x.w - x_d.w) ** 2)
+    return out
+
+
 def squared_errors(system, x, x_d) -> dict[str, np.ndarray]:
     """Squared error per sample (leading axis = time) for each metric the system has."""
-
-    def one(x, x_d):
-        out = {
-            "position_cm": jnp.sum((100.0 * (system.position(x) - system.position(x_d))) ** 2),
-            "velocity_cm_s": jnp.sum((100.0 * (system.world_velocity(x) - system.world_velocity(x_d))) ** 2),
-        }
-        if system.name != "particle":
-            out["rotation_rad"] = lie.so3_angle(x.R.T @ x_d.R) ** 2
-            out["angular_velocity_rad_s"] = jnp.sum((x.w - x_d.w) ** 2)
-        return out
-
+    one = lambda x, x_d: sample_squared_errors(system, x, x_d)  # noqa: E731
     return {k: np.asarray(v, np.float64) for k, v in jax.jit(jax.vmap(one))(x, x_d).items()}
 
 
