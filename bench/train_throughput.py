@@ -2,8 +2,9 @@
 
     .venv/bin/python bench/train_throughput.py [--systems particle astrobee quadrotor] [--repeats 3]
 
-For each system it times the shipped config (configs/<system>.yaml) and the same config at the
-paper's network sizes (actor/critic 3x64 particle, 6x128 rigid bodies). Compile time (jit lowering
+For each system it times the shipped config (configs/<system>.yaml), the same config at the
+paper's network sizes (actor/critic 3x64 particle, 6x128 rigid bodies), and the paper's sizes with
+the paper's loop shape (64 envs x 512 steps, 5 epochs x 4 minibatches; `paper_ppo`). Compile time (jit lowering
 + XLA compile of a chunk of updates) is reported separately; the throughput is the median over
 --repeats runs of --updates updates each. Prints a Markdown table (and --json FILE writes it).
 """
@@ -70,15 +71,22 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--updates", type=int, default=8, help="updates per timed run")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--only", choices=["shipped", "paper"], help="time only one of the two network sizes")
+    ap.add_argument("--only", nargs="+", choices=["shipped", "paper", "paper_ppo"], help="time only these settings")
     ap.add_argument("--json")
     args = ap.parse_args()
     rows = []
     for system in args.systems:
         base = ppo.load_config(system)
-        kinds = {"shipped": base, "paper": ppo.replace(base, actor_hidden=PAPER_HIDDEN[system], critic_hidden=PAPER_HIDDEN[system])}
+        paper = ppo.replace(base, actor_hidden=PAPER_HIDDEN[system], critic_hidden=PAPER_HIDDEN[system])
+        kinds = {
+            "shipped": base,
+            "paper": paper,  # paper's network sizes, our PPO settings
+            # paper's network sizes and PPO loop shape (64 envs x 512 steps, 5 epochs x 4 minibatches):
+            # the setting of the issue's anchor (paper's public code: 25 k/s particle, 14 k/s Astrobee)
+            "paper_ppo": ppo.replace(paper, num_envs=64, num_steps=512, update_epochs=5, num_minibatches=4),
+        }
         for kind, c in kinds.items():
-            if args.only and kind != args.only:
+            if args.only and kind not in args.only:
                 continue
             r = measure(system, c, args.seeds, args.updates, args.repeats)
             r["network"] = kind

@@ -2,10 +2,11 @@
 
     .venv/bin/python bench/training_summary.py [--runs runs/policies]
 
-Per variant: env steps to the system's return threshold (mean ± std over seeds, from the shipped
-learning curves with the same smoothing as `eqtrack train`), final mean episode return per seed,
-wall-clock of the run, and the deterministic tracking check of the shipped policy (mean episode
-return and mean position error |r - r_d| on fresh tracking-MDP episodes).
+Per variant, from policies/<system>/summary.json (the equal-budget `eqtrack train --all-variants`
+run behind Fig. 1): env steps to the system's return threshold (mean ± std over seeds), final mean
+episode return per seed, wall-clock of the run; and from the shipped policy's .json the
+deterministic tracking check (mean episode return, mean position error |r - r_d|, terminated
+fraction on fresh tracking-MDP episodes).
 """
 
 from __future__ import annotations
@@ -20,8 +21,6 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from eqtrack_ros import ppo  # noqa: E402
-from eqtrack_ros.commands.train import read_curves, steps_to_threshold  # noqa: E402
 from eqtrack_ros.quotients import FULL_REDUCTION, variant_names  # noqa: E402
 
 
@@ -34,33 +33,30 @@ def fmt_steps(x: np.ndarray) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", default=str(ROOT / "runs" / "policies"), help="training runs (for wall-clock)")
-    args = ap.parse_args()
-    print("| system / variant | threshold | env steps to threshold (mean ± std over seeds) | final return per seed | "
-          "train wall-clock (all seeds) | shipped policy: MDP return, mean ‖r − r_d‖ |")
-    print("| --- | ---: | --- | --- | ---: | --- |")
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args()
+    print("| system / variant | seeds × steps | env steps to threshold (mean ± std over seeds) | final return per seed | "
+          "wall-clock (all seeds) | shipped policy: MDP return, mean ‖r − r_d‖, terminated |")
+    print("| --- | --- | --- | --- | ---: | --- |")
     for system in ("particle", "astrobee", "quadrotor"):
-        thr = ppo.load_config(system).return_threshold
+        d = ROOT / "policies" / system
+        summary = json.loads((d / "summary.json").read_text())
+        thr = summary["threshold"]
         order = sorted(variant_names(system), key=lambda v: v == FULL_REDUCTION[system])
         for v in order:
-            d = ROOT / "policies" / system
-            if not (d / f"{v}_curves.csv").is_file():
-                print(f"| {system} / {v} | {thr:g} | (not shipped) | | | |")
+            row = summary["variants"].get(v)
+            if row is None:
+                print(f"| {system} / {v} | | (not trained) | | | |")
                 continue
-            seeds, steps, ret = read_curves(d / f"{v}_curves.csv")
-            hit = steps_to_threshold(steps, ret, thr)
+            hit = np.array([np.nan if x is None else x for x in row["steps_to_threshold"]], dtype=float)
+            finals = ", ".join("–" if f is None else f"{f:.0f}" for f in row["final_mean_episode_return"])
+            steps = row.get("env_steps_per_seed")
+            budget = f"{len(summary['seeds'])} × {steps / 1e6:.0f} M" if steps else f"{len(summary['seeds'])} seeds"
             meta = json.loads((d / f"{v}.json").read_text())
-            tr = meta["training"]
-            run = Path(args.runs) / system / v / "run.json"
-            finals, wall = "", ""
-            if run.is_file():
-                r = json.loads(run.read_text())
-                finals = ", ".join("–" if f is None else f"{f:.0f}" for f in r["final_mean_episode_return"])
-                wall = f"{r['train_seconds']:.0f} s"
-            chk = tr.get("mdp_check") or {}
-            check = f"{chk.get('mean_episode_return', '?')}, {100 * chk['mean_position_error_m']:.1f} cm" if chk else ""
-            print(f"| {system} / {v} | {thr:g} | {fmt_steps(hit)} | {finals} | {wall} | {check} |")
+            chk = meta["training"].get("mdp_check") or {}
+            check = (f"{chk['mean_episode_return']:.0f}, {100 * chk['mean_position_error_m']:.1f} cm, "
+                     f"{100 * chk['terminated_fraction']:.0f} %") if chk else ""
+            print(f"| {system} / {v} (threshold {thr:g}) | {budget} | {fmt_steps(hit)} | {finals} | "
+                  f"{row['train_seconds']:.0f} s | {check} |")
     return 0
 
 

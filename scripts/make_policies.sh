@@ -7,6 +7,9 @@
 # with identical settings are reused (--skip-done), interrupted ones can be continued with
 # `eqtrack train --resume $RUNS/<system>/<variant>`.
 set -euo pipefail
+# One XLA:CPU thread per process: on 2 cores shared with other jobs, multi-threaded XLA spent most of
+# its time waiting on its own thread pool (particle r3: 12 -> 72 updates per ~100 s single-threaded).
+export XLA_FLAGS="${XLA_FLAGS:---xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1}"
 cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack

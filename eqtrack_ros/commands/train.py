@@ -360,7 +360,8 @@ def _cmd_train(args) -> int:
             _report(summaries[v])
         fig = draw_fig1(args.system, out, variants, c.return_threshold)
         table = {v: {"steps_to_threshold": s["steps_to_threshold"], "final_mean_episode_return": s["final_mean_episode_return"],
-                     "train_seconds": s["train_seconds"]} for v, s in summaries.items()}
+                     "train_seconds": s["train_seconds"], "env_steps_per_seed": s["env_steps_per_seed"]}
+                 for v, s in summaries.items()}
         (out / "summary.json").write_text(json.dumps({"system": args.system, "threshold": c.return_threshold,
                                                       "seeds": seeds, "variants": table}, indent=2) + "\n")
         print(f"Fig. 1 panel: {fig}")
