@@ -9,7 +9,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from ros_testing import BIN, ros_env
+from ros_testing import BIN, REPO, ros_env
 
 pytestmark = pytest.mark.slow
 
@@ -47,6 +47,9 @@ CASES = {
     "other_system": (["system:=astrobee", "policy:={d}/good.json"], "policy is for system 'particle'"),
     "other_profile": (["system:=particle", "policy:={d}/otherprofile.json"], "profile mismatch"),
     "unknown_controller": (["system:=particle", "controller:=lqr"], "lqr"),
+    # the system comes from the shipped params file: proves --params-file is read
+    "params_file": (["--params-file", "{repo}/config/astrobee.yaml", "variant:=nope"],
+                    "unknown variant 'nope' for system 'astrobee'"),
 }
 
 
@@ -54,7 +57,12 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
     env = ros_env()
     procs = {}
     for name, (params, _) in CASES.items():
-        args = [a for p in params for a in ("-p", p.format(d=policies))]
+        args = []
+        for p in (p.format(d=policies, repo=REPO) for p in params):
+            if p.startswith("--") or (args and args[-1] == "--params-file"):
+                args.append(p)  # --params-file FILE
+            else:
+                args += ["-p", p]
         procs[name] = subprocess.Popen([str(BIN / "tracker"), "--ros-args", *args], env=env, text=True,
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
     failures = []
