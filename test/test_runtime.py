@@ -13,10 +13,7 @@ import pytest
 from eqtrack_ros import runtime
 from eqtrack_ros.controllers import make_controller
 from eqtrack_ros.runtime import Odometry, RuntimeConfig, TrackerCore
-from eqtrack_ros.ros import enable_compile_cache
 from eqtrack_ros.systems import make_system
-
-enable_compile_cache()  # XLA compilations persist across runs (transparent; see ros/__init__.py)
 
 BASELINE = {"particle": "pd", "astrobee": "geometric", "quadrotor": "geometric"}
 SYSTEMS = list(BASELINE)
