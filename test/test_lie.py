@@ -54,18 +54,19 @@ def test_se3_exp_log_round_trip(angle):
     np.testing.assert_allclose(lie.se3_log(R, r), xi, atol=5e-5)
 
 
-def test_se3_exp_is_flow_of_constant_twist():
-    """exp(hat(xi) t) integrates q' = q hat(xi): compare with many tiny Euler steps (float64 numpy)."""
-    xi = np.array([0.4, -0.3, 0.8, 1.0, 0.5, -0.2])
-    R, r = np.eye(3), np.zeros(3)
-    n = 20000
-    for _ in range(n):
-        dR = np.asarray(lie.so3_exp(jnp.asarray(xi[:3] / n)), dtype=np.float64)
-        r = r + R @ xi[3:] / n
-        R = R @ dR
-    R_e, r_e = lie.se3_exp(jnp.asarray(xi))
-    np.testing.assert_allclose(R_e, R, atol=1e-4)
-    np.testing.assert_allclose(r_e, r, atol=1e-3)
+def test_se3_exp_matches_matrix_exponential():
+    """exp(hat(xi)) equals the 4x4 matrix exponential (scipy, float64), small to large angles."""
+    from scipy.linalg import expm
+
+    for angle in (0.0, 1e-4, 0.7, 2.0, 3.1):
+        xi = np.concatenate([angle * np.array([0.48, -0.36, 0.8]), [1.0, 0.5, -0.2]])
+        T = np.zeros((4, 4))
+        T[:3, :3] = np.asarray(lie.hat(jnp.asarray(xi[:3])), dtype=np.float64)
+        T[:3, 3] = xi[3:]
+        E = expm(T)
+        R, r = lie.se3_exp(jnp.asarray(xi))
+        np.testing.assert_allclose(R, E[:3, :3], atol=2e-6)
+        np.testing.assert_allclose(r, E[:3, 3], atol=5e-6)
 
 
 def test_quaternion_round_trip_and_convention():
