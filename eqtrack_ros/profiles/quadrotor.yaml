@@ -27,23 +27,24 @@ costs:
   c_R: 0.3
   c_xi: 0.1
   c_u: 0.05
-rho:                           # centred on hover thrust
-  mean: [1.22625, 1.22625, 1.22625, 1.22625]
-  # Small on purpose: the reference is an open-loop quadrotor, and thrust noise integrates twice
-  # into tilt, and tilt into falling. With std 0.01 N, 89 % of references left the termination
-  # bounds (|v_d| > 10 m/s) within 5 s whatever the policy did; with 0.002 N, 1.6 % do.
-  std: [0.002, 0.002, 0.002, 0.002]
+rho:                           # hover (m g) plus wrench noise, through the inverse mixer (QuadrotorRho)
+  # Roll/pitch torque noise integrates twice into tilt and then into falling, so it is kept tiny;
+  # collective thrust and yaw torque (harmless to the reference) are broad enough to cover the thrust
+  # changes and yaw rates of the planned evaluation references (~0.2 N, ~0.5 rad/s).
+  thrust_std: 0.1              # N
+  torque_std: [0.0003, 0.0003, 0.003]   # N m
 initial:
   reference_position: [2.0, 2.0, 1.0]
   full_rotation: false
   yaw_range: 3.14159265        # any heading
-  tilt_std: 0.05               # rad (reference tilt; see rho)
-  reference_angular_velocity: 0.02   # rad/s (an initial spin of the reference never stops)
-  reference_velocity: 1.0
+  tilt_std: 0.08               # rad (planned references tilt up to ~0.08 rad; see rho)
+  reference_angular_velocity: 0.02   # rad/s, roll/pitch rates (an initial spin never stops)
+  reference_velocity: 1.5      # m/s (planned references reach 2 pi 0.1 Hz x 2 m = 1.26 m/s)
   position_offset_std: 0.3
   attitude_offset_std: 0.1
   angular_velocity_offset_std: 0.1
   velocity_offset_std: 0.2
+  reference_yaw_rate: 0.6      # rad/s (planned references yaw at up to 0.49 rad/s)
 termination:
   max_position_error: 4.0
   max_velocity_error: 10.0

@@ -191,7 +191,10 @@ def alpha(y, c_r, a_r):
 
 def check_profile_shapes(profile, n: int, where: str):
     """Every per-channel tuple in a profile must have one entry per actuator channel."""
-    for group, fields in (("limits", ("lower", "upper")), ("action", ("center", "scale")), ("rho", ("mean", "std"))):
+    groups = [("limits", ("lower", "upper")), ("action", ("center", "scale"))]
+    if isinstance(profile.rho, Rho):
+        groups.append(("rho", ("mean", "std")))
+    for group, fields in groups:
         for f in fields:
             values = getattr(getattr(profile, group), f)
             if len(values) != n:

@@ -7,7 +7,7 @@ from typing import ClassVar
 
 import jax.numpy as jnp
 
-from .base import ProfileBase
+from .base import ProfileBase, as_array, uniform_from_normal
 from .rigid_body import RigidBody, RigidBodyCosts, RigidBodyInitial, RigidBodyState
 
 
@@ -21,10 +21,34 @@ class QuadrotorPhysical:
 
 
 @dataclass(frozen=True)
+class QuadrotorRho:
+    """ρ for the quadrotor: hover plus Gaussian collective-thrust and body-torque noise, mapped to the
+    rotors by the inverse mixer and clipped.
+
+    Independent per-rotor noise cannot do this: it puts ~5x more noise on roll/pitch torque than on
+    yaw torque, and roll/pitch noise integrates twice into tilt and then into falling, so the open-
+    loop reference leaves every bound before it has explored yaw rates or thrust changes. Noise per
+    wrench channel keeps the reference upright while still covering what planned references need.
+    """
+
+    thrust_std: float  # N, collective thrust (mean: m g)
+    torque_std: tuple[float, float, float]  # N·m, body torque (mean: 0)
+
+
+@dataclass(frozen=True)
+class QuadrotorInitial(RigidBodyInitial):
+    """As for every rigid body, plus its own yaw-rate range (yawing at constant rate is a valid hover
+    reference; a roll/pitch spin is not, so the two ranges differ)."""
+
+    reference_yaw_rate: float = 0.0  # rad/s, half-width of ω_d,z
+
+
+@dataclass(frozen=True)
 class QuadrotorProfile(ProfileBase):
     physical: QuadrotorPhysical
     costs: RigidBodyCosts
-    initial: RigidBodyInitial
+    initial: QuadrotorInitial
+    rho: QuadrotorRho
 
 
 @dataclass(frozen=True)
@@ -67,7 +91,21 @@ class Quadrotor(RigidBody):
 
     def rotors_from_wrench(self, thrust, mu):
         """Inverse mixer: collective thrust [N] and body torque [N·m] -> rotor thrusts [N]."""
-        return jnp.linalg.solve(self.mixer, jnp.concatenate([jnp.atleast_1d(thrust), mu]))
+        p = self.profile.physical
+        l, c = p.arm_length, p.yaw_moment_coefficient
+        t, roll, pitch, yaw = thrust / 4.0, mu[0] / (2.0 * l), mu[1] / (2.0 * l), mu[2] / (4.0 * c)
+        return jnp.stack([t + roll + yaw, t + pitch - yaw, t - roll + yaw, t - pitch - yaw])
+
+    def rho_from_noise(self, z):
+        """u_d ~ ρ (QuadrotorRho): hover + wrench noise through the inverse mixer, clipped."""
+        r = self.profile.rho
+        thrust = self.mass * self.gravity + r.thrust_std * z[0]
+        return self.clip(self.rotors_from_wrench(thrust, as_array(r.torque_std) * z[1:4]))
+
+    def reference_from_noise(self, z) -> RigidBodyState:
+        x = RigidBody.reference_from_noise(self, z)
+        yaw_rate = uniform_from_normal(z[13], self.profile.initial.reference_yaw_rate)
+        return RigidBodyState(R=x.R, r=x.r, w=x.w.at[2].set(yaw_rate), v=x.v)
 
     def inverse_dynamics(self, x: RigidBodyState, xdot):
         """Rotor thrusts producing twist rate xdot; the lateral body force it would need is dropped

@@ -145,7 +145,7 @@ class RigidBody(System):
         rot = lie.so3_angle(x.R.T @ x_d.R)
         return alpha(x.r - x_d.r, c.c_r, c.a_r) + c.c_R * rot + c.c_xi * jnp.linalg.norm(x.xi - x_d.xi)
 
-    reference_noise_size: ClassVar[int] = 14
+    reference_noise_size: ClassVar[int] = 14  # z[13] is spare (the quadrotor's yaw rate)
     perturb_noise_size: ClassVar[int] = 12
 
     def reference_from_noise(self, z) -> RigidBodyState:
