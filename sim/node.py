@@ -20,6 +20,7 @@ import numpy as np
 import rclpy
 import rclpy.executors
 import rclpy.task
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -44,6 +45,9 @@ PARAMETERS = (
     ("real_time_factor", 0.0, _D, "sim s per wall s; 0 = as fast as possible (lockstep only)"),
     ("duration", 0.0, _D, "s of sim time to fly, then exit; 0 = forever"),
     ("wait_for_reference", True, _B, "start only once a reference arrived (its first point = initial pose)"),
+    ("wait_for_tracker", False, _B, "start only once the tracker's diagnostics say it holds the reference "
+     "(closed_loop lockstep: otherwise the first odometry can beat the reference to the tracker, and two "
+     "flights with the same seed differ)"),
     ("min_subscribers", 1, _I, "start once odom has this many subscribers (closed_loop: tracker + recorder)"),
     ("start_delay", 0.5, _D, "s (wall) to wait after everything is connected, before the first step"),
     ("initial_position", [0.0], _DA, "m, world; [0.0] (one value) = the reference's first point"),
@@ -82,6 +86,7 @@ class SimNode(Node):
         self.timeouts = 0
         self.started_wall = self.ready_since = None
         self.reference_pose = None
+        self.tracker_has_reference = False
         self.wrench_answer = None  # (stamp, torque, force) for the pending stamp
         self.rotor_buffer: list[np.ndarray] = []
         self.done = False
@@ -92,6 +97,8 @@ class SimNode(Node):
         self.pub_odom = self.create_publisher(Odometry, "odom", RELIABLE)
         self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
         self.create_subscription(WrenchStamped, "cmd_wrench", self.on_wrench, RELIABLE)
+        if p["wait_for_tracker"]:
+            self.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, RELIABLE)
         self.cmd_topic = "cmd_wrench"
         if self.system.name == "quadrotor":
             self.cmd_topic = "cmd_rotor_thrusts"
@@ -116,6 +123,8 @@ class SimNode(Node):
 
     def _ready(self) -> bool:
         if self.p["wait_for_reference"] and self.reference_pose is None:
+            return False
+        if self.p["wait_for_tracker"] and not self.tracker_has_reference:
             return False
         return self.count_subscribers(self.pub_odom.topic_name) >= self.p["min_subscribers"] and self.count_publishers(
             self.resolve_topic_name(self.cmd_topic)) > 0
@@ -190,6 +199,12 @@ class SimNode(Node):
                                "max": float(np.max(lat)), "count": len(self.latency_ms)}}
 
     # -- callbacks ---------------------------------------------------------------------------------
+    def on_diagnostics(self, msg):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if values.get("reference", "none") != "none":
+                self.tracker_has_reference = True
+
     def on_reference(self, msg):
         if msg.points and msg.points[0].transforms:
             tf = msg.points[0].transforms[0]

@@ -17,15 +17,10 @@ MARGIN = 1.5
 # measured position RMS [cm] of the shipped policies in this flight (seed 0, offset 0.2 -0.2 0.1 m)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.23, "rms_settled": 0.0574},
                         "astrobee": {"rms": 6.92, "rms_settled": 0.617},
-                        "quadrotor": {"rms": None, "rms_settled": None}}
+                        "quadrotor": {"rms": 8.27, "rms_settled": 5.26}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
-# Shipped policy files known to fail in closed loop (also offline, without ROS): xfail, so a new policy
-# (different weights) is held to the bound again.
-KNOWN_BAD = {"fcf9aa41d9eda045629c3fbd8eb76c3005bf6825223cc723917a44db7531202f":
-             "quadrotor/se2xr of bfa6f8c diverges within 2 s even from an exact initial state "
-             "(TrackerCore + plant offline too); the geometric baseline tracks at 3.3 cm on the same path"}
 SYSTEMS = list(MEASURED_POSITION_CM)
 
 
@@ -52,11 +47,6 @@ def test_flight_tracks_within_measured_bound(flights, system):
     assert s["controller"].startswith(f"policy:{system}/")
     assert s["steps"] == round(DURATION / {"particle": 0.05, "astrobee": 0.05, "quadrotor": 0.02}[system])
     assert s["lockstep_timeouts"] == 0 and s["failsafe_count"] == 0
-    import hashlib
-
-    digest = hashlib.sha256(shipped_policy(system).with_suffix(".npz").read_bytes()).hexdigest()
-    if digest in KNOWN_BAD:
-        pytest.xfail(KNOWN_BAD[digest] + f" (this flight: {s['rms']['position_cm']['mean']:.0f} cm)")
     measured = MEASURED_POSITION_CM[system]
     bounds = {key: MARGIN * measured[key] for key in measured if measured[key] is not None}
     if not bounds:

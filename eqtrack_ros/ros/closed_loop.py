@@ -99,7 +99,8 @@ def fly(args) -> dict:
 
     sim_p = {"system": args.system, "lockstep": args.lockstep, "real_time_factor": rtf,
              "duration": args.duration, "seed": args.seed, "initial_offset": list(args.offset),
-             "stats_file": str(stats_file), "min_subscribers": 2}  # tracker and recorder
+             "stats_file": str(stats_file), "min_subscribers": 2,  # tracker and recorder
+             "wait_for_tracker": True}  # the first odometry must not beat the reference to the tracker
     ref_p = {"system": args.system, "seed": args.seed, "duration": args.duration, "start_time": 0.0,
              "file": args.reference_file}
     trk_p = {"system": args.system, "controller": args.controller, "variant": args.variant,
