@@ -638,3 +638,33 @@ def test_closed_loop_bag_round_trips(tmp_path):
     r = replay_offline(bag)
     assert r["commands"]["compared"] == len(rosbags_rows["/odom"]) > 0
     assert r["commands"]["actuator"]["max_abs"] <= tolerance(system)
+
+
+@pytest.mark.slow
+def test_loop_replays_the_bag_again_from_the_start(tmp_path):
+    """`replay --loop` plays the whole recorded odometry again, byte for byte, until interrupted (SIGINT: exit 0)."""
+    from eqtrack_ros.bagfile import open_bag
+    from eqtrack_ros.replay import load_flight
+
+    n = len(load_flight(open_bag(fixture("particle"))).odometry)
+    env = ros_env()
+    listener = Listener(env, [("/odom", "nav_msgs/msg/Odometry", False)])
+    log = open(tmp_path / "replay-loop.log", "w")
+    try:
+        proc = subprocess.Popen(
+            [str(BIN / "replay"), str(fixture("particle")), "--topics", "odom", "--loop", "--rate", "10",
+             "--wait-for", "odom", "--wait-timeout", "60"],
+            env=env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 90
+        while len(listener.messages("/odom")) < 2 * n + 1:
+            assert proc.poll() is None, (tmp_path / "replay-loop.log").read_text()
+            assert time.monotonic() < deadline, len(listener.messages("/odom"))
+            time.sleep(0.05)
+        _stop(proc)
+        assert proc.returncode == 0, (tmp_path / "replay-loop.log").read_text()
+    finally:
+        log.close()
+        listener.close()
+    got = listener.messages("/odom")
+    assert n > 10 and got[:n] == got[n:2 * n]  # the second pass repeats the first exactly
+    assert got[2 * n] == got[0]  # and the third starts over again
