@@ -668,3 +668,33 @@ def test_loop_replays_the_bag_again_from_the_start(tmp_path):
     got = listener.messages("/odom")
     assert n > 10 and got[:n] == got[n:2 * n]  # the second pass repeats the first exactly
     assert got[2 * n] == got[0]  # and the third starts over again
+
+
+@pytest.mark.slow
+def test_clock_is_published_on_the_graph_from_the_bag(tmp_path):
+    """`replay --clock` on a live graph: /clock carries the bag's log times, non-decreasing, ticking between
+    messages, from the first recorded message to the last."""
+    from rclpy.serialization import deserialize_message
+    from rosgraph_msgs.msg import Clock
+
+    from eqtrack_ros.bagfile import open_bag
+
+    msgs = list(open_bag(fixture("particle")).messages(["/odom"]))
+    env = ros_env()
+    listener = Listener(env, [("/clock", "rosgraph_msgs/msg/Clock", False), ("/odom", "nav_msgs/msg/Odometry", False)])
+    try:
+        p = subprocess.run(
+            [str(BIN / "replay"), str(fixture("particle")), "--topics", "odom", "--clock", "200", "--rate", "2",
+             "--wait-for", "odom", "--wait-timeout", "60"],
+            env=env, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+        assert p.returncode == 0, p.stdout + p.stderr
+        deadline = time.monotonic() + 10
+        while len(listener.messages("/odom")) < len(msgs) and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        listener.close()
+    ticks = [deserialize_message(d, Clock).clock for d in listener.messages("/clock")]
+    ns = [t.sec * 1_000_000_000 + t.nanosec for t in ticks]
+    assert len(listener.messages("/odom")) == len(msgs)
+    assert ns == sorted(ns) and len(ns) > len(msgs)  # ticks between messages too
+    assert ns[0] >= msgs[0].log_time_ns and ns[-1] == msgs[-1].log_time_ns
