@@ -188,7 +188,7 @@ def main(argv=None) -> int:
         if missing:
             node.get_logger().warning(f"no subscriber on {', '.join(missing)} after {args.wait_timeout} s; playing anyway")
         time.sleep(max(args.delay, 0.0))
-        while True:
+        while rclpy.ok():
             n = play(node, plan, args.rate, args.clock)
             node.get_logger().info(f"played {n} messages from {bag.path}")
             if not args.loop:
@@ -197,6 +197,11 @@ def main(argv=None) -> int:
             pub.wait_for_all_acked(_duration(2.0))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT shuts the context down from rclpy's signal handler: a publish in flight then fails with
+        # "context is invalid". That is the interruption, not an error; anything else is re-raised.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
