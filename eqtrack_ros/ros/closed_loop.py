@@ -148,11 +148,19 @@ def fly(args) -> dict:
             fh.close()
     wall = time.monotonic() - t0
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
+    warnings = []
+    if "reference" in bad:
+        # The reference publisher holds no data of the flight (the recorder has its message); on a loaded
+        # machine it has been seen, rarely, not to return from rclpy's SIGINT shutdown within 15 s. It is
+        # then killed, and the summary says so instead of discarding a complete, finalised flight.
+        warnings.append(f"reference publisher did not stop on SIGINT (exit {bad.pop('reference')}); killed")
+        print(f"closed_loop: warning: {warnings[-1]}", file=sys.stderr)
     if bad:
         raise RuntimeError(f"processes did not exit cleanly: {bad}\n" + _tails(logdir))
     stats = json.loads(stats_file.read_text())
     summary = summarize(args.system, bag, stats)
-    summary.update({"controller": args.controller if args.controller != "policy" else _policy_name(logdir),
+    summary.update({"warnings": warnings,
+                    "controller": args.controller if args.controller != "policy" else _policy_name(logdir),
                     "process_wall_s": wall, "lockstep": args.lockstep,
                     "executables": {name: cmd[0] if len(cmd) < 3 or cmd[1] != "-m" else cmd[2]
                                     for name, cmd in cmds.items()}})
