@@ -48,7 +48,11 @@ PARAMETERS = (
     ("wait_for_tracker", False, _B, "start only once the tracker's diagnostics say it holds the reference "
      "(closed_loop lockstep: otherwise the first odometry can beat the reference to the tracker, and two "
      "flights with the same seed differ)"),
-    ("min_subscribers", 1, _I, "start once odom has this many subscribers (closed_loop: tracker + recorder)"),
+    ("min_subscribers", 1, _I, "start once odom has this many matched subscribers (closed_loop: tracker + "
+     "recorder)"),
+    ("min_clock_subscribers", 0, _I, "start once /clock has this many matched subscribers (closed_loop: 2)"),
+    ("min_command_subscribers", 0, _I, "with wait_for_tracker: start once the tracker's diagnostics report this "
+     "many matched subscribers on each command topic (closed_loop: sim + recorder, so the bag misses none)"),
     ("start_delay", 0.5, _D, "s (wall) to wait after everything is connected, before the first step"),
     ("initial_position", [0.0], _DA, "m, world; [0.0] (one value) = the reference's first point"),
     ("initial_offset", [0.0, 0.0, 0.0], _DA, "m, added to the initial position"),
@@ -87,6 +91,7 @@ class SimNode(Node):
         self.started_wall = self.ready_since = None
         self.reference_pose = None
         self.tracker_has_reference = False
+        self.tracker_command_subscribers = 0
         self.wrench_answer = None  # (stamp, torque, force) for the pending stamp
         self.rotor_buffer: list[np.ndarray] = []
         self.done = False
@@ -124,10 +129,14 @@ class SimNode(Node):
     def _ready(self) -> bool:
         if self.p["wait_for_reference"] and self.reference_pose is None:
             return False
-        if self.p["wait_for_tracker"] and not self.tracker_has_reference:
+        if self.p["wait_for_tracker"] and not (
+                self.tracker_has_reference
+                and self.tracker_command_subscribers >= self.p["min_command_subscribers"]):
             return False
-        return self.count_subscribers(self.pub_odom.topic_name) >= self.p["min_subscribers"] and self.count_publishers(
-            self.resolve_topic_name(self.cmd_topic)) > 0
+        # matched (not merely discovered) readers: a reliable writer delivers only to those
+        return (self.pub_odom.get_subscription_count() >= self.p["min_subscribers"]
+                and self.pub_clock.get_subscription_count() >= self.p["min_clock_subscribers"]
+                and self.count_publishers(self.resolve_topic_name(self.cmd_topic)) > 0)
 
     def _start(self):
         from eqtrack_sim.plant import Plant, initial_state
@@ -204,6 +213,8 @@ class SimNode(Node):
             values = {kv.key: kv.value for kv in status.values}
             if values.get("reference", "none") != "none":
                 self.tracker_has_reference = True
+            if "command_subscribers" in values:
+                self.tracker_command_subscribers = int(values["command_subscribers"])
 
     def on_reference(self, msg):
         if msg.points and msg.points[0].transforms:

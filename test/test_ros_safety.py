@@ -94,6 +94,10 @@ def test_input_safety(graph):
     g["references"] = 1
     st, kv = wait_diag(g, lambda st, kv: kv["reference"] == f"{len(traj.times)} points", 120.0)
     assert kv["reference"] == f"{len(traj.times)} points" and kv["mode"] == "waiting"
+    # matched readers of each command topic: this test node and the tracker's own bag recorder (a lockstep
+    # sim waits on this count so that no recorder misses the first commands)
+    st, kv = wait_diag(g, lambda st, kv: kv["command_subscribers"] == "2", 30.0)
+    assert kv["command_subscribers"] == "2"
 
     def send(k, **bad):
         fields = dict(position=traj.positions[k], orientation=traj.orientations[k], angular=traj.angular[k],

@@ -140,6 +140,10 @@ class TrackerNode(Node):
 
     def publish_diagnostics(self):
         status = self.core.status()
+        # DDS-matched readers of every command topic (the least of them): a lockstep sim waits for its own
+        # and the recorder's subscription here, where delivery is decided, before its first step
+        pubs = [self.pub_wrench] + ([self.pub_rotors] if self.pub_rotors is not None else [])
+        status["command_subscribers"] = min(pub.get_subscription_count() for pub in pubs)
         lat = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
         status.update({"latency_ms.p50": f"{np.percentile(lat, 50):.3f}",
                        "latency_ms.p99": f"{np.percentile(lat, 99):.3f}",
