@@ -86,35 +86,41 @@ def bench_latency(system_name, rate_hz, duration):
     ref_pub = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
     node.create_subscription(WrenchStamped, "cmd_wrench",
                              lambda m: got.setdefault(convert.time_ns(m.header.stamp), time.perf_counter()), reliable)
+    # this client's subscription callbacks run on an executor thread (the node executables' executor),
+    # so receipt times are taken as messages arrive, not when a publishing loop gets round to spinning
+    import threading
+
+    from eqtrack_ros.ros import make_executor
+
+    executor = make_executor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
     try:
         while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            time.sleep(0.1)
         traj = planned_trajectory(system, seed=0, duration=duration + 5.0, sample_rate=1.0 / system.dt)
         ref_pub.publish(convert.reference_msg(traj))
-        end = time.perf_counter() + 10.0
-        while time.perf_counter() < end:  # let the tracker compile its control step for this reference
-            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(10.0)  # let the tracker compile its control step for this reference
         period = 1.0 / rate_hz
         n = int(duration * rate_hz)
         t_start = time.perf_counter()
         for k in range(n):
             due = t_start + k * period
-            while True:
-                now = time.perf_counter()
-                if now >= due:
-                    break
-                rclpy.spin_once(node, timeout_sec=min(due - now, 0.002))
+            delay = due - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
             i = min(int(k * period / system.dt), len(traj.times) - 1)
             stamp = int(round(k * period * 1e9)) + 1
+            msg = convert.odometry_msg(stamp, traj.positions[i], traj.orientations[i], traj.angular[i],
+                                       traj.linear[i])
             sent[stamp] = time.perf_counter()
-            pub.publish(convert.odometry_msg(stamp, traj.positions[i], traj.orientations[i], traj.angular[i],
-                                             traj.linear[i]))
-        end = time.perf_counter() + 1.0
-        while time.perf_counter() < end:
-            rclpy.spin_once(node, timeout_sec=0.01)
+            pub.publish(msg)
+        time.sleep(1.0)
     finally:
         tracker.send_signal(signal.SIGINT)
         tracker.wait(30)
+        executor.shutdown()
         node.destroy_node()
     lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
     missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)

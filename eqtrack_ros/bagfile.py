@@ -289,7 +289,6 @@ def recover_mcap(path: Path) -> tuple[list[RawMessage], list[Topic], Recovery]:
     partial = False
 
     def take(records):
-        nonlocal used
         for rec in records:
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec

@@ -18,14 +18,12 @@ import time
 
 import numpy as np
 import rclpy
-import rclpy.executors
 import rclpy.task
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -309,32 +307,15 @@ class SimNode(Node):
 
 
 def main(args=None):
-    from eqtrack_ros.ros import enable_compile_cache
+    from eqtrack_ros.ros import run_nodes
 
-    enable_compile_cache()
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        try:
-            node = SimNode()
-        except Exception as exc:  # bad configuration: unknown system, bad parameter
-            print(f"sim: error: {exc}", file=sys.stderr)
-            return 2
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            if node.p["stats_file"]:
-                with open(node.p["stats_file"], "w") as fh:
-                    json.dump(node.stats(), fh, indent=2)
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    def finish(nodes):
+        if nodes[0].p["stats_file"]:
+            with open(nodes[0].p["stats_file"], "w") as fh:
+                json.dump(nodes[0].stats(), fh, indent=2)
+
+    # any error while building is bad configuration (unknown system, bad parameter): message, exit 2
+    return run_nodes("sim", SimNode, args, until=lambda node: node.finished, finish=finish)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ MEASURED_POSITION_CM = {"particle": {"rms": 5.23, "rms_settled": 0.0574},
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
 SYSTEMS = list(MEASURED_POSITION_CM)
+# measured position RMS [cm] of the shipped particle policy on test_reference_file_flight's circle
+REFERENCE_FILE_POSITION_CM = {"rms": 8.00, "rms_settled": 0.0592}
 
 
 @pytest.fixture(scope="module")
@@ -165,3 +167,99 @@ def test_realtime_flight_with_noise_and_disturbance(tmp_path):
     # (the frozen sim clock can stamp a failsafe with the last odometry stamp, so check by value)
     non_answers = f[~answers]
     assert np.all(non_answers == 0.0)
+
+
+def _circle_csv(path, duration=14.0, radius=1.0, period=20.0):
+    """A particle reference in the CSV format of references.py: positions only (derivatives by spline)."""
+    t = np.arange(0.0, duration + 1e-9, 0.1)
+    w = 2 * np.pi / period
+    rows = ["t,x,y,z"] + [f"{tk:.3f},{radius * np.cos(w * tk):.6f},{radius * np.sin(w * tk):.6f},0.5" for tk in t]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def test_reference_file_flight(tmp_path):
+    """`--reference-file`: the reference node publishes the CSV plan, the flight tracks it, and the bag's
+    reference is that plan (its first point is the file's first row)."""
+    from eqtrack_ros.ros.bag import read_flight
+
+    if shipped_policy("particle") is None:
+        pytest.skip("no shipped particle policy yet")
+    csv = _circle_csv(tmp_path / "circle.csv")
+    s, _ = closed_loop(tmp_path, "particle", "--duration", "12", "--reference-file", str(csv),
+                       "--bag", str(tmp_path / "bag"), env=ros_env())
+    assert s["steps"] == 240 and s["failsafe_count"] == 0
+    flight = read_flight(s["bag"])
+    np.testing.assert_allclose(flight.reference.positions[0], [1.0, 0.0, 0.5], atol=1e-3)  # spline-smoothed
+    k = int(round(6.0 / (flight.reference.times[1] - flight.reference.times[0])))
+    w = 2 * np.pi / 20.0
+    np.testing.assert_allclose(flight.reference.positions[k], [np.cos(w * 6.0), np.sin(w * 6.0), 0.5], atol=1e-3)
+    # started 0.3 m off the plan (the default offset); settled after 10 s on it
+    for key, measured in REFERENCE_FILE_POSITION_CM.items():
+        assert s[key]["position_cm"]["mean"] <= MARGIN * measured, (key, s[key])
+
+
+def test_bad_reference_file_fails_with_the_files_message(tmp_path):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y,z\n0,0,0,0\n0.5,0,abc,0\n")
+    out = tmp_path / "s.json"
+    import subprocess
+
+    from ros_testing import BIN
+
+    proc = subprocess.run([str(BIN / "closed_loop"), "--system", "particle", "--duration", "5", "--reference-file",
+                           str(bad), "--bag", str(tmp_path / "bag"), "--json", str(out)], env=ros_env(), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 1 and not out.exists()
+    assert "reference exited early with code 2" in proc.stderr
+    assert "bad.csv:3:3 (y)" in proc.stderr and "cannot parse 'abc'" in proc.stderr
+
+
+def _children(pid):
+    """PIDs whose parent is `pid` (from /proc)."""
+    import os
+
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as fh:
+                    fields = fh.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out.append(int(d))
+    return out
+
+
+def test_sigterm_stops_every_process(tmp_path):
+    """closed_loop ended by SIGTERM (a `timeout`, a CI runner) stops its four processes, leaves none."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from ros_testing import BIN
+
+    proc = subprocess.Popen([str(BIN / "closed_loop"), "--system", "particle", "--controller", "pd", "--duration",
+                             "600", "--bag", str(tmp_path / "bag")], env=ros_env(), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while len(_children(proc.pid)) < 4:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.2)
+    kids = _children(proc.pid)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    alive = []
+    for pid in kids:
+        try:
+            os.kill(pid, 0)
+            with open(f"/proc/{pid}/stat") as fh:
+                if fh.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    alive.append(pid)
+        except (ProcessLookupError, FileNotFoundError):
+            pass
+    assert not alive, f"left running: {alive}"

@@ -19,3 +19,66 @@ def enable_compile_cache():
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     except Exception:  # an older/newer jax without these options: just compile
         pass
+
+
+def make_executor(context=None):
+    """The executor every node executable spins: rclpy's SingleThreadedExecutor.
+
+    rclpy's EventsExecutor (rclpy.experimental, Jazzy 7.1.6) was measured as the alternative: idle it keeps
+    about 28 % of a core busy per process, and a lockstep closed_loop flight with it hung (all nodes
+    spinning, no step advancing), so it is not used. BENCHMARKS.md, ROS runtime.
+    """
+    import rclpy.executors
+
+    return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,)) -> int:
+    """The main() of every node executable: init, build, spin, and always finalise and shut down.
+
+    build() -> a node or a list of nodes (the first is the main one); an exception of `startup_errors`
+    while building is bad configuration: `prog: error: ...` on stderr and exit code 2. Spins them on
+    make_executor() until SIGINT/SIGTERM, or until the future `until(main_node)` completes. finish(nodes)
+    runs before the nodes are destroyed (close a bag, write statistics), on every exit path.
+    A signal shuts the context down from rclpy's handler while the executor may be in any call; an rclpy
+    error raised because the context is gone is that shutdown, not a failure (exit 0). Anything else is
+    re-raised.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    enable_compile_cache()
+    rclpy.init(args=args)
+    nodes = []
+    try:
+        try:
+            built = build()
+        except startup_errors as exc:
+            print(f"{prog}: error: {exc}", file=sys.stderr)
+            return 2
+        nodes = list(built) if isinstance(built, (list, tuple)) else [built]
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        try:
+            if until is not None:
+                executor.spin_until_future_complete(until(nodes[0]))
+            else:
+                executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except Exception:
+            if rclpy.ok():
+                raise
+    finally:
+        try:
+            if finish is not None and nodes:
+                finish(nodes)
+        finally:
+            for node in reversed(nodes):
+                node.destroy_node()
+            if rclpy.ok():
+                rclpy.shutdown()
+    return 0

@@ -131,27 +131,16 @@ def record_main(argv=None):
     import argparse
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
     args_ros = rclpy.utilities.remove_ros_args(sys.argv if argv is None else argv)[1:]
     parser = argparse.ArgumentParser(prog="recorder")
     parser.add_argument("bag")
     parser.add_argument("--system", required=True)
     args = parser.parse_args(args_ros)
-    rclpy.init(args=sys.argv if argv is None else argv)
-    rec = None
-    try:
-        rec = Recorder(args.bag, default_topics(args.system))
-        rclpy.spin(rec)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if rec is not None:
-            rec.close()
-            rec.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    from . import run_nodes
+
+    return run_nodes("recorder", lambda: Recorder(args.bag, default_topics(args.system)),
+                     sys.argv if argv is None else argv, finish=lambda nodes: nodes[0].close())
 
 
 # --- reading ----------------------------------------------------------------------------------------

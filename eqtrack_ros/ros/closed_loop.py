@@ -251,6 +251,9 @@ def summarize(system_name: str, bag: Path, stats: dict) -> dict:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    # SIGTERM (a `timeout`, a CI runner) unwinds like SIGINT, so fly()'s cleanup stops the four processes
+    # instead of leaving them running
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     from . import enable_compile_cache
 
     enable_compile_cache()  # the summary's jitted metric code

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -57,26 +55,10 @@ class ReferenceNode(Node):
 
 
 def main(args=None):
-    from eqtrack_ros.ros import enable_compile_cache
+    from . import run_nodes
 
-    enable_compile_cache()
-    rclpy.init(args=args)
-    node = None
-    try:
-        try:
-            node = ReferenceNode()
-        except Exception as exc:  # unknown system, bad/infeasible file: message + non-zero exit
-            print(f"reference: error: {exc}", file=sys.stderr)
-            return 2
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    # unknown system, bad or infeasible file: message and exit code 2
+    return run_nodes("reference", ReferenceNode, args)
 
 
 if __name__ == "__main__":

@@ -13,13 +13,11 @@ import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
@@ -163,33 +161,17 @@ class TrackerNode(Node):
 
 
 def main(args=None):
-    from eqtrack_ros.ros import enable_compile_cache
+    from . import run_nodes
 
-    enable_compile_cache()
-    rclpy.init(args=args)
-    node = recorder = None
-    try:
-        try:
-            node = TrackerNode()
-        except StartupError as exc:
-            print(f"tracker: error: {exc}", file=sys.stderr)
-            return 2
-        executor = rclpy.executors.SingleThreadedExecutor()
-        executor.add_node(node)
-        recorder = node.recorder
-        if recorder is not None:
-            executor.add_node(recorder)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if recorder is not None:
-            recorder.close()
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    def build():
+        node = TrackerNode()
+        return [node] + ([node.recorder] if node.recorder is not None else [])
+
+    def finish(nodes):
+        if nodes[0].recorder is not None:
+            nodes[0].recorder.close()  # the bag is final before the process goes
+
+    return run_nodes("tracker", build, args, finish=finish, startup_errors=(StartupError,))
 
 
 if __name__ == "__main__":
