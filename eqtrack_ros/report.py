@@ -163,6 +163,18 @@ def _goals(results) -> list[str]:
             r = by["tr3xr3"]["summary"]["rms"]["position_cm"]["mean"]
             lines.append(f"- particle `tr3xr3` position RMS {r:.2f} cm (goal ≤ {GOAL_PARTICLE_CM} cm, paper 8.3 cm): "
                          f"**{'met' if r <= GOAL_PARTICLE_CM else 'NOT met'}**.")
+            proto = by["tr3xr3"]["summary"]["protocol"]
+            from .bounds import particle_position_bound
+
+            scale = proto.get("initial_scale", 1.0)
+            b = particle_position_bound(by["tr3xr3"]["summary"]["trajectories"], proto.get("reference_seed", 0),
+                                        proto["duration_s"], horizon=10.0, initial_scale=scale)
+            ini = system.profile.initial
+            lines.append(f"  The exact optimal-control lower bound for these references and initial states "
+                         f"(|u_i| ≤ {b['u_max']:g} N; eqtrack_ros/bounds.py) is {b['position_cm']:.2f} cm: no controller "
+                         f"can do better under this protocol, and `tr3xr3` is {r / b['position_cm']:.2f}× it. The initial "
+                         f"offsets (σ {scale * ini.position_offset_std:g} m, {scale * ini.velocity_offset_std:g} m/s "
+                         f"per axis) dominate the full-horizon RMS.")
         for r in rows:
             if r["kind"] == "variant" and "summary" in r:
                 ok = r["wall_s"] <= GOAL_EVAL_S

@@ -148,3 +148,23 @@ def test_report_table(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| particle | TR³×R³ |"))
     assert "2 × 2" in row
     assert (tmp_path / "fig" / "eval_particle_pd.png").is_file()
+
+
+def test_particle_lower_bound_is_below_every_controller():
+    """bounds.py: the optimal-control bound flies through system.step at its own cost (check=True) and lies
+    below what the PD baseline and the shipped tr3xr3 policy achieve on the same references and x_0."""
+    from eqtrack_ros.bounds import particle_position_bound
+    from eqtrack_ros.controllers import make_controller
+    from eqtrack_ros.policy import default_policy_path
+
+    n, duration = 3, 15.0
+    bound = particle_position_bound(n, seed=0, duration=duration, horizon=8.0)["position_cm"]
+    system = make_system("particle")
+    pd = evaluate.evaluate_controller(make_controller(system, "pd"), n, duration, 0).aggregate()["position_cm"]["mean"]
+    assert 0.0 < bound < pd
+    if default_policy_path("particle").is_file():
+        ev = evaluate.evaluate_policies(system, [default_policy_path("particle")], n, duration, 0)
+        assert bound < ev.aggregate()["position_cm"]["mean"]
+    # a longer horizon can only raise the bound, and the transient is over well before 8 s
+    longer = particle_position_bound(n, seed=0, duration=duration, horizon=12.0, check=False)["position_cm"]
+    assert bound <= longer <= bound * 1.001
