@@ -1,6 +1,6 @@
 """ROS runtime benchmarks (issue 5, section 8): numbers for BENCHMARKS.md, never pass/fail.
 
-  .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--json OUT]
+  .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--echo] [--json OUT]
 
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
    policy, lift, clip), after warm-up, per system;
@@ -62,7 +62,33 @@ def bench_step(system_name, n=3000):
     return {"controller": controller.name, "step_ms": stats(times[200:]), "compiles": core.compile_count()}
 
 
-def bench_latency(system_name, rate_hz, duration):
+def echo_node_main():
+    """`ros_latency.py --echo-node`: answer each odometry with a WrenchStamped carrying its stamp, nothing
+    else - the floor that rclpy + Fast DDS between two Python processes set for any tracker."""
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from eqtrack_ros.ros import run_nodes
+
+    def build():
+        node = Node("echo")
+        qos = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+        pub = node.create_publisher(WrenchStamped, "cmd_wrench", qos)
+
+        def on_odom(msg):
+            out = WrenchStamped()
+            out.header.stamp = msg.header.stamp
+            pub.publish(out)
+
+        node.create_subscription(Odometry, "odom", on_odom, qos)
+        return node
+
+    return run_nodes("echo", build)
+
+
+def bench_latency(system_name, rate_hz, duration, echo=False):
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -75,9 +101,9 @@ def bench_latency(system_name, rate_hz, duration):
 
     system = make_system(system_name)
     ctrl = controller_for(system_name)
-    tracker = subprocess.Popen([str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}",
-                                "-p", f"controller:={ctrl}"], stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    cmd = ([sys.executable, __file__, "--echo-node"] if echo else
+           [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"])
+    tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     node = rclpy.create_node(f"latency_bench_{system_name}")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -124,7 +150,7 @@ def bench_latency(system_name, rate_hz, duration):
         node.destroy_node()
     lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
     missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
-    return {"rate_hz": rate_hz, "duration_s": duration, "controller": ctrl, "latency_ms": stats(lat),
+    return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl, "latency_ms": stats(lat),
             "missed_periods": missed, "odometry_sent": len(sent), "answered": len(lat)}
 
 
@@ -145,8 +171,13 @@ def main():
     ap.add_argument("--systems", nargs="+", default=["particle", "astrobee", "quadrotor"])
     ap.add_argument("--latency-systems", nargs="+", default=["quadrotor"])
     ap.add_argument("--skip", nargs="*", default=[], choices=["step", "latency", "rtf"])
+    ap.add_argument("--echo", action="store_true",
+                    help="also measure an rclpy echo node at 100 Hz (the transport + executor floor)")
+    ap.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", default="")
     args = ap.parse_args()
+    if args.echo_node:
+        sys.exit(echo_node_main())
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     from eqtrack_ros.ros import enable_compile_cache
@@ -169,6 +200,9 @@ def main():
                 control_rate = 1.0 / make_system(s).dt
                 res["latency"][s] = [bench_latency(s, r, args.duration) for r in sorted({control_rate, 100.0})]
                 print(json.dumps(res["latency"][s], indent=1), flush=True)
+            if args.echo:
+                res["latency_echo"] = bench_latency(args.latency_systems[0], 100.0, args.duration, echo=True)
+                print(json.dumps(res["latency_echo"], indent=1), flush=True)
         finally:
             rclpy.shutdown()
     if "rtf" not in args.skip:
