@@ -3,6 +3,8 @@
 # per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
 #   make policies            # or: bash scripts/make_policies.sh
 # Override with SEEDS=... (or PARTICLE_SEEDS=... etc.), PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
+# Ships policies/<system>/<variant>.{npz,json} (the best seed of the seed-0 run: the tracker default) and
+# every seed as policies/<system>/<variant>/seed_<k>.{npz,json} (eqtrack evaluate/report: mean ± std).
 # Training runs land in $RUNS/<system>/<variant>/ (checkpoints, per-seed policies); finished runs
 # with identical settings are reused (--skip-done), interrupted ones can be continued with
 # `eqtrack train --resume $RUNS/<system>/<variant>`.
@@ -14,13 +16,15 @@ cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
 SEEDS=${SEEDS:-2}
-# Astrobee trains one seed per run: two vmapped Astrobee seeds deadlock XLA:CPU (jax 0.10.2) on this
+# Seeds per system. Particle and quadrotor train theirs together (vmapped) in one process; Astrobee trains
+# one seed per process (--first-seed k): two vmapped Astrobee seeds deadlock XLA:CPU (jax 0.10.2) on this
 # machine (every thread parked on a futex after ~20 CPU-s; one seed, or two of the other systems, run fine).
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
-  [astrobee]=${ASTROBEE_SEEDS:-1}
+  [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
   [quadrotor]=${QUADROTOR_SEEDS:-$SEEDS}
 )
+declare -A PER_PROCESS=([particle]=0 [astrobee]=1 [quadrotor]=0)
 RUNS=${RUNS:-runs/policies}
 declare -A STEPS=(
   [particle]=${PARTICLE_STEPS:-2000000}
@@ -28,8 +32,18 @@ declare -A STEPS=(
   [quadrotor]=${QUADROTOR_STEPS:-8000000}
 )
 SYSTEMS=${SYSTEMS:-particle astrobee quadrotor}
+ship_run() {  # ship_run RUN_DIR SYSTEM: best-seed policy + curves (seed-0 run only) and every seed's files
+  local run=$1 system=$2 variant
+  variant=$(basename "$run")
+  [ -f "$run/policy.json" ] || return 0
+  mkdir -p "policies/$system/$variant"
+  cp "$run"/seed_*.json "$run"/seed_*.npz "policies/$system/$variant/"
+}
 for system in $SYSTEMS; do
-  "$EQTRACK" train --system "$system" --all-variants --seeds "${NSEEDS[$system]}" --steps "${STEPS[$system]}" \
+  n=${NSEEDS[$system]}
+  together=$n
+  [ "${PER_PROCESS[$system]}" = 1 ] && together=1
+  "$EQTRACK" train --system "$system" --all-variants --seeds "$together" --steps "${STEPS[$system]}" \
     --out "$RUNS/$system" --skip-done --quiet
   mkdir -p "policies/$system"
   for run in "$RUNS/$system"/*/; do
@@ -38,7 +52,15 @@ for system in $SYSTEMS; do
     cp "$run/policy.npz" "policies/$system/$variant.npz"
     cp "$run/policy.json" "policies/$system/$variant.json"
     cp "$run/curves.csv" "policies/$system/${variant}_curves.csv"
+    ship_run "$run" "$system"
   done
+  if [ "$together" = 1 ]; then  # the other seeds, one process each (the shipped default stays seed 0's run)
+    for ((k = 1; k < n; k++)); do
+      "$EQTRACK" train --system "$system" --all-variants --seeds 1 --first-seed "$k" --steps "${STEPS[$system]}" \
+        --out "$RUNS/${system}_seed$k" --skip-done --quiet
+      for run in "$RUNS/${system}_seed$k"/*/; do ship_run "$run" "$system"; done
+    done
+  fi
   cp "$RUNS/$system/fig1_$system.png" "policies/$system/fig1_$system.png"
   cp "$RUNS/$system/summary.json" "policies/$system/summary.json"
 done

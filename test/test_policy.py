@@ -239,3 +239,22 @@ def test_copied_policy_still_loads(tmp_path):
     shutil.copy(path, dst / "q.json")
     shutil.copy(path.with_suffix(".npz"), dst / "q.npz")
     assert load_policy(dst / "q.json").variant.key == "particle/tr3xr3"
+
+
+@pytest.mark.parametrize("variant", all_variants(), ids=lambda v: v.key)
+def test_shipped_seeds_load_and_include_the_default(variant):
+    """Every training seed ships in policies/<system>/<variant>/seed_<k>.json (Table I's mean ± std over
+    seeds); each loads for its variant, the seeds differ, and the tracker's default is one of them."""
+    d = pol.SOURCE_POLICY_DIR / variant.system / variant.name
+    paths = sorted(d.glob("seed_*.json"))
+    assert len(paths) >= 2, f"fewer than 2 seeds shipped in {d}"
+    system = make_system(variant.system)
+    seeds = []
+    for path in paths:
+        p = load_policy(path, system)
+        assert p.variant is variant
+        assert path.stem == f"seed_{p.metadata['training']['seed']}"
+        seeds.append(p.metadata["training"]["seed"])
+    assert len(set(seeds)) == len(seeds)
+    default = (d.parent / f"{variant.name}.npz").read_bytes()
+    assert any(path.with_suffix(".npz").read_bytes() == default for path in paths)
