@@ -4,7 +4,7 @@ Runs `envs` environments of each system's full-reduction variant (and optionally
 for `steps` jitted steps with a = 0, after a warm-up run that compiles; reports the median of
 `repeats` timed runs in env-steps per second.
 
-    .venv/bin/python bench/env_throughput.py [--envs 2048] [--steps 200] [--repeats 5]
+    .venv/bin/python bench/env_throughput.py [--envs 2048] [--steps 200] [--repeats 5] [--baseline] [--rng-floor]
 """
 
 from __future__ import annotations
@@ -23,8 +23,13 @@ from eqtrack_ros.quotients import FULL_REDUCTION
 from eqtrack_ros.tracking import TrackingEnv
 
 
-def measure(system: str, variant: str, envs: int, steps: int, repeats: int) -> dict:
+def measure(system: str, variant: str, envs: int, steps: int, repeats: int, rng_only: bool = False) -> dict:
+    """rng_only: time only the random numbers a step draws (the same split + normal draw as
+    TrackingEnv.step: action_dim + reset-noise normals per env), i.e. the floor of the step's cost."""
     env = TrackingEnv(system, variant)
+    from eqtrack_ros.tracking import _noise_size
+
+    draws = env.action_size + _noise_size(env.system)
 
     @jax.jit
     def run(key):
@@ -32,6 +37,9 @@ def measure(system: str, variant: str, envs: int, steps: int, repeats: int) -> d
 
         def body(carry, k):
             state, acc = carry
+            if rng_only:
+                z = jax.vmap(lambda kk: jax.random.normal(kk, (draws,)))(jax.random.split(k, envs))
+                return (state, acc + z.sum()), None
             action = jnp.zeros((envs, env.action_size))
             obs, state, r, done, _ = jax.vmap(env.step)(jax.random.split(k, envs), state, action)
             return (state, acc + r.sum()), None
@@ -51,7 +59,8 @@ def measure(system: str, variant: str, envs: int, steps: int, repeats: int) -> d
     med = statistics.median(times)
     return {
         "system": system,
-        "variant": variant,
+        "variant": variant + (" (random numbers only)" if rng_only else ""),
+        "normals_per_step": draws,
         "envs": envs,
         "steps": steps,
         "compile_s": round(compile_s, 2),
@@ -69,11 +78,15 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--baseline", action="store_true", help="also measure each system's baseline variant")
+    ap.add_argument("--rng-floor", action="store_true",
+                    help="also time the step's random-number draws alone (its floor)")
     args = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cpus, jax {jax.__version__} on {jax.devices()[0].platform}")
     for system, variant in FULL_REDUCTION.items():
         for v in [variant] + (["baseline"] if args.baseline else []):
             print(json.dumps(measure(system, v, args.envs, args.steps, args.repeats)))
+        if args.rng_floor:
+            print(json.dumps(measure(system, variant, args.envs, args.steps, args.repeats, rng_only=True)))
 
 
 if __name__ == "__main__":
