@@ -61,7 +61,13 @@ for system in $SYSTEMS; do
       for run in "$RUNS/${system}_seed$k"/*/; do ship_run "$run" "$system"; done
     done
   fi
-  cp "$RUNS/$system/fig1_$system.png" "policies/$system/fig1_$system.png"
-  cp "$RUNS/$system/summary.json" "policies/$system/summary.json"
+  if [ "$together" = 1 ] && [ "$n" -gt 1 ]; then  # one summary, learning curves and Fig. 1 over all seeds
+    runs=("$RUNS/$system")
+    for ((k = 1; k < n; k++)); do runs+=("$RUNS/${system}_seed$k"); done
+    "${PYTHON:-.venv/bin/python}" scripts/merge_seed_runs.py "policies/$system" "${runs[@]}"
+  else
+    cp "$RUNS/$system/fig1_$system.png" "policies/$system/fig1_$system.png"
+    cp "$RUNS/$system/summary.json" "policies/$system/summary.json"
+  fi
 done
 echo "policies/ updated"
