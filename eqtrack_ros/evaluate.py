@@ -35,7 +35,7 @@ import numpy as np
 
 from . import references
 from .metrics import FIELDS, SETTLE_S
-from .metrics import sample_squared_errors as squared_errors
+from .metrics import sample_squared_errors
 from .systems import System
 from .tracking import TrackingState
 
@@ -163,7 +163,7 @@ def rollout(system: System, command, params, refs, x0, steps: int, timings: dict
         def one(p, x, xd, ud, k):
             s = TrackingState(x=x, x_d=xd, u_d=ud, t=k)
             u = command(p, s)
-            return system.step(x, u), squared_errors(system, x, xd)
+            return system.step(x, u), sample_squared_errors(system, x, xd)
 
         per_traj = jax.vmap(one, in_axes=(None, 0, 0, 0, None))
         per_seed = jax.vmap(per_traj, in_axes=(0, 0, None, None, None))

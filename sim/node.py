@@ -7,7 +7,9 @@ A missing answer is waited for `lockstep_timeout` s (wall), then the last comman
 Realtime (`lockstep: false`): a wall timer at dt / real_time_factor applies the latest command (ZOH);
 the timer starts stepping once the first command has arrived (the vehicle is held until then).
 Before the first step it waits (if `wait_for_reference`) for the reference, whose first point is the
-default initial pose, and for a subscriber on `odom` and a publisher of the command topic.
+default initial pose, for `min_subscribers` / `min_clock_subscribers` DDS-matched readers of `odom` and
+`/clock`, for a publisher of the command topic and (if `wait_for_tracker`) for the tracker's diagnostics to
+report the reference and `min_command_subscribers` matched readers of its commands.
 """
 
 from __future__ import annotations

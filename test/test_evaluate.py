@@ -12,6 +12,7 @@ import pytest
 from eqtrack_ros import evaluate, lie
 from eqtrack_ros import references as rf
 from eqtrack_ros.cli import main
+from eqtrack_ros.metrics import sample_squared_errors
 from eqtrack_ros.policy import load_policy, save_policy
 from eqtrack_ros.quotients import get_variant
 from eqtrack_ros.systems import PointMassState, RigidBodyState, make_system
@@ -20,7 +21,7 @@ from eqtrack_ros.tracking import TrackingState
 
 def test_squared_errors_by_hand():
     p = make_system("particle")
-    e = evaluate.squared_errors(p, PointMassState(jnp.array([0.03, 0.04, 0.0]), jnp.array([0.0, 0.0, 0.1])),
+    e = sample_squared_errors(p, PointMassState(jnp.array([0.03, 0.04, 0.0]), jnp.array([0.0, 0.0, 0.1])),
                                 PointMassState(jnp.zeros(3), jnp.zeros(3)))
     assert set(e) == {"position_cm", "velocity_cm_s"}
     np.testing.assert_allclose([e["position_cm"], e["velocity_cm_s"]], [25.0, 100.0], rtol=1e-5)
@@ -28,7 +29,7 @@ def test_squared_errors_by_hand():
     R = lie.rotz(jnp.float32(0.3))
     x = RigidBodyState(R=R, r=jnp.zeros(3), w=jnp.array([0.0, 0.0, 0.2]), v=jnp.array([0.1, 0.0, 0.0]))
     x_d = RigidBodyState(R=jnp.eye(3), r=jnp.array([0.0, 0.0, 0.02]), w=jnp.zeros(3), v=jnp.zeros(3))
-    e = evaluate.squared_errors(a, x, x_d)
+    e = sample_squared_errors(a, x, x_d)
     np.testing.assert_allclose(e["position_cm"], 4.0, rtol=1e-5)
     np.testing.assert_allclose(e["velocity_cm_s"], 100.0, rtol=1e-5)  # |R v| = 0.1 m/s in any frame
     np.testing.assert_allclose(e["rotation_rad"], 0.09, rtol=1e-4)

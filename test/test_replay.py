@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eqtrack_ros.ros.closed_loop import stop_process
+
 REPO = Path(__file__).resolve().parents[1]
 FIXTURES = REPO / "test" / "fixtures" / "bags"
 BIN = Path(sys.executable).parent
@@ -473,16 +475,6 @@ class Listener:
         self.node.destroy_node()
 
 
-def _stop(proc, timeout=15.0):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def _tracker_params(flight) -> list[str]:
     name = flight.controller_name
     if name.startswith("policy:"):
@@ -548,7 +540,7 @@ def test_online_replay_into_running_trackers(tmp_path):
             time.sleep(0.1)
     finally:
         for p in procs:
-            _stop(p)
+            stop_process(p)
         for log in logs:
             log.close()
         listener.close()
@@ -660,7 +652,7 @@ def test_loop_replays_the_bag_again_from_the_start(tmp_path):
             assert proc.poll() is None, (tmp_path / "replay-loop.log").read_text()
             assert time.monotonic() < deadline, len(listener.messages("/odom"))
             time.sleep(0.05)
-        _stop(proc)
+        stop_process(proc)
         assert proc.returncode == 0, (tmp_path / "replay-loop.log").read_text()
     finally:
         log.close()

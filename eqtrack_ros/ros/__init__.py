@@ -1,5 +1,6 @@
 """The ROS 2 runtime: the only place (with sim/) that imports rclpy. See README, section ROS runtime."""
 
+import contextlib
 import os
 
 
@@ -33,21 +34,38 @@ def make_executor(context=None):
     return rclpy.executors.SingleThreadedExecutor(context=context)
 
 
+@contextlib.contextmanager
+def interrupted_by_signal_is_done():
+    """Ends the block quietly when SIGINT/SIGTERM ended it, re-raises everything else.
+
+    rclpy's signal handler shuts the context down while the process may be in any rclpy call (an executor
+    spin, a publish): that call then raises ExternalShutdownException, KeyboardInterrupt or an rclpy error
+    saying the context is invalid. With the context gone, any of them is the interruption, not a failure.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        yield
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
+
+
 def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,)) -> int:
     """The main() of every node executable: init, build, spin, and always finalise and shut down.
 
     build() -> a node or a list of nodes (the first is the main one); an exception of `startup_errors`
     while building is bad configuration: `prog: error: ...` on stderr and exit code 2. Spins them on
-    make_executor() until SIGINT/SIGTERM, or until the future `until(main_node)` completes. finish(nodes)
-    runs before the nodes are destroyed (close a bag, write statistics), on every exit path.
-    A signal shuts the context down from rclpy's handler while the executor may be in any call; an rclpy
-    error raised because the context is gone is that shutdown, not a failure (exit 0). Anything else is
-    re-raised.
+    make_executor() until SIGINT/SIGTERM (exit 0, see interrupted_by_signal_is_done), or until the future
+    `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
+    statistics), on every exit path.
     """
     import sys
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
     enable_compile_cache()
     rclpy.init(args=args)
@@ -62,16 +80,11 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
-        try:
+        with interrupted_by_signal_is_done():
             if until is not None:
                 executor.spin_until_future_complete(until(nodes[0]))
             else:
                 executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        except Exception:
-            if rclpy.ok():
-                raise
     finally:
         try:
             if finish is not None and nodes:

@@ -72,7 +72,8 @@ def _params(d: dict) -> list[str]:
     return out
 
 
-def _stop(proc: subprocess.Popen, timeout: float = 15.0):
+def stop_process(proc: subprocess.Popen, timeout: float = 15.0):
+    """SIGINT, wait up to `timeout` s, then SIGKILL; returns the exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -142,10 +143,10 @@ def fly(args) -> dict:
         time.sleep(0.5)  # let the last command and diagnostics reach the recorder
     except RuntimeError as exc:
         for p in procs.values():
-            _stop(p, 5.0)
+            stop_process(p, 5.0)
         raise RuntimeError(f"{exc}\n" + _tails(logdir)) from None
     finally:
-        codes = {name: _stop(p) for name, p in procs.items()}
+        codes = {name: stop_process(p) for name, p in procs.items()}
         for fh in logs.values():
             fh.close()
     wall = time.monotonic() - t0

@@ -163,7 +163,8 @@ def wait_for_subscribers(node, topics, timeout: float) -> list[str]:
 
 def main(argv=None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+
+    from . import interrupted_by_signal_is_done
 
     argv = sys.argv if argv is None else ["replay", *argv]
     args = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
@@ -183,25 +184,20 @@ def main(argv=None) -> int:
     rclpy.init(args=argv)
     node = None
     try:
-        node = make_player(bag, topics, args.clock)
-        missing = wait_for_subscribers(node, args.wait_for, args.wait_timeout) if args.wait_for else []
-        if missing:
-            node.get_logger().warning(f"no subscriber on {', '.join(missing)} after {args.wait_timeout} s; playing anyway")
-        time.sleep(max(args.delay, 0.0))
-        while rclpy.ok():
-            n = play(node, plan, args.rate, args.clock)
-            node.get_logger().info(f"played {n} messages from {bag.path}")
-            if not args.loop:
-                break
-        for pub in node.pubs.values():  # hand the last reliable samples over before the node goes
-            pub.wait_for_all_acked(_duration(2.0))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # SIGINT shuts the context down from rclpy's signal handler: a publish in flight then fails with
-        # "context is invalid". That is the interruption, not an error; anything else is re-raised.
-        if rclpy.ok():
-            raise
+        with interrupted_by_signal_is_done():  # SIGINT mid-publish: exit 0
+            node = make_player(bag, topics, args.clock)
+            missing = wait_for_subscribers(node, args.wait_for, args.wait_timeout) if args.wait_for else []
+            if missing:
+                node.get_logger().warning(f"no subscriber on {', '.join(missing)} after {args.wait_timeout} s; "
+                                          "playing anyway")
+            time.sleep(max(args.delay, 0.0))
+            while rclpy.ok():
+                n = play(node, plan, args.rate, args.clock)
+                node.get_logger().info(f"played {n} messages from {bag.path}")
+                if not args.loop:
+                    break
+            for pub in node.pubs.values():  # hand the last reliable samples over before the node goes
+                pub.wait_for_all_acked(_duration(2.0))
     finally:
         if node is not None:
             node.destroy_node()
