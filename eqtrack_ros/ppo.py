@@ -60,6 +60,13 @@ class PPOConfig:
     normalize_observations: bool = True
     bootstrap_truncation: bool = True
     clip_value: bool = False  # PPO value clipping: with O(10-100) returns it stalls the critic
+    # Policy smoothness regularisation (CAPS, Mysore et al. 2021), added to the actor loss; 0 = off.
+    # temporal: E|mu(o_t) - mu(o_t+1)|^2 over consecutive observations of one episode;
+    # spatial: E|mu(o) - mu(o + n)|^2, n ~ N(0, smooth_spatial_std^2) in normalised observation units.
+    # It changes how the policy is fitted, not the MDP (the reward is still -J_X - J_U).
+    smooth_temporal: float = 0.0
+    smooth_spatial: float = 0.0
+    smooth_spatial_std: float = 0.1
 
     @property
     def batch_size(self) -> int:
@@ -88,6 +95,9 @@ def validate_config(c: PPOConfig, where: str = "config") -> None:
     for name in ("num_envs", "num_steps", "update_epochs", "num_minibatches", "total_steps"):
         if getattr(c, name) < 1:
             raise cfg.ConfigError(f"{where}: {name} must be >= 1")
+    for name in ("smooth_temporal", "smooth_spatial", "smooth_spatial_std"):
+        if not getattr(c, name) >= 0:
+            raise cfg.ConfigError(f"{where}: {name} must be >= 0, got {getattr(c, name)}")
 
 
 # --- networks ---------------------------------------------------------------------------------
@@ -244,8 +254,20 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
         )
         return (rs, stats), (raw_obs, a, lp, value, r_train, d)
 
+    smooth = c.smooth_temporal > 0 or c.smooth_spatial > 0
+
+    def smoothness(params, mu, x_next, same_episode, x_noisy):
+        """CAPS terms (see PPOConfig): temporal over consecutive steps of an episode, spatial around x."""
+        temporal = spatial = jnp.float32(0.0)
+        if c.smooth_temporal > 0:
+            d2 = jnp.sum((mu - actor(params, x_next)) ** 2, -1)
+            temporal = jnp.sum(same_episode * d2) / jnp.maximum(jnp.sum(same_episode), 1.0)
+        if c.smooth_spatial > 0:
+            spatial = jnp.mean(jnp.sum((mu - actor(params, x_noisy)) ** 2, -1))
+        return c.smooth_temporal * temporal + c.smooth_spatial * spatial
+
     def loss_fn(params, batch):
-        x, a, old_lp, old_v, adv, target = batch
+        x, a, old_lp, old_v, adv, target = batch[:6]
         mu = actor(params, x)
         lp = log_prob(mu, params["log_std"], a)
         ratio = jnp.exp(lp - old_lp)
@@ -257,12 +279,18 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
             v_clipped = old_v + jnp.clip(v - old_v, -c.clip_eps, c.clip_eps)
             vf = 0.5 * jnp.maximum((v - target) ** 2, (v_clipped - target) ** 2).mean()
         entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
-        return pg + c.vf_coef * vf - c.ent_coef * entropy, (pg, vf)
+        loss = pg + c.vf_coef * vf - c.ent_coef * entropy
+        if smooth:
+            loss = loss + smoothness(params, mu, *batch[6:])
+        return loss, (pg, vf)
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
 
     def update(rs: RunnerState):
-        key, k_roll, k_epochs = jax.random.split(rs.key, 3)
+        if c.smooth_spatial > 0:  # one more key only when needed: otherwise the random stream is unchanged
+            key, k_roll, k_epochs, k_noise = jax.random.split(rs.key, 4)
+        else:
+            key, k_roll, k_epochs = jax.random.split(rs.key, 3)
         rs = rs._replace(key=key)
         zero = jnp.float32(0.0)
         (rs, stats), traj = jax.lax.scan(env_step, (rs, (zero, zero, zero)), jax.random.split(k_roll, c.num_steps))
@@ -271,7 +299,13 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
         last_v = critic(rs.params, norm(rs.obs_norm, rs.obs))
         next_v = jnp.concatenate([value[1:], last_v[None]], 0)
         adv, target = gae(r, value, next_v, d, c.gamma, c.gae_lambda)
-        data = jax.tree_util.tree_map(lambda z: z.reshape((c.batch_size,) + z.shape[2:]), (x, a, lp, value, adv, target))
+        data = (x, a, lp, value, adv, target)
+        if smooth:
+            # o_t+1 of the same episode (the obs after a done is a fresh episode's: masked out).
+            x_next = jnp.concatenate([x[1:], norm(rs.obs_norm, rs.obs)[None]], 0)
+            x_noisy = x + c.smooth_spatial_std * jax.random.normal(k_noise, x.shape) if c.smooth_spatial > 0 else x
+            data = data + (x_next, 1.0 - d, x_noisy)
+        data = jax.tree_util.tree_map(lambda z: z.reshape((c.batch_size,) + z.shape[2:]), data)
 
         def epoch(carry, k):
             params, opt_state = carry

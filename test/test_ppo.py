@@ -81,6 +81,66 @@ def test_ppo_solves_trivial_task():
     assert ret[-5:].mean() > -0.15, ret[-10:]
 
 
+class Alternating:
+    """Episodes of 8 steps; o_t = ±(1, 1) alternating; reward -|a - o_t|^2. The optimum chatters (a = o_t)."""
+
+    obs_size = 2
+    action_size = 2
+
+    def reset(self, key):
+        return jnp.ones(2), jnp.int32(0)
+
+    def step(self, key, t, action):
+        o = jnp.where(t % 2 == 0, 1.0, -1.0) * jnp.ones(2)
+        r = -jnp.sum((action - o) ** 2)
+        t_next = t + 1
+        done = t_next >= 8
+        t_next = jnp.where(done, 0, t_next)
+        o_next = jnp.where(t_next % 2 == 0, 1.0, -1.0) * jnp.ones(2)
+        info = {"terminated": jnp.bool_(False), "truncated": done, "obs_final": -o}
+        return o_next, t_next, r, done, info
+
+
+def _alternating_gap(**kw):
+    """|mu(o) - mu(-o)| of the actor trained on Alternating: 2 * sqrt(2) for the chattering optimum."""
+    c = tiny_config(num_envs=32, num_steps=8, update_epochs=4, num_minibatches=4, actor_hidden=(32, 32),
+                    critic_hidden=(32, 32), lr=3e-3, reward_scale=1.0, init_log_std=-1.0,
+                    normalize_observations=False, total_steps=32 * 8 * 60, **kw)
+    out = jax.jit(ppo.make_train(c, Alternating()))(jax.random.PRNGKey(0))
+    from eqtrack_ros.policy import mlp
+
+    actor = out["runner_state"].params["actor"]
+    mu = lambda o: mlp(jnp, actor, o, c.activation)  # noqa: E731
+    return float(jnp.linalg.norm(mu(jnp.ones(2)) - mu(-jnp.ones(2)))), out
+
+
+def test_smoothness_regularisation_trades_reward_for_smooth_actions():
+    plain, _ = _alternating_gap()
+    temporal, _ = _alternating_gap(smooth_temporal=10.0)
+    spatial, _ = _alternating_gap(smooth_spatial=10.0, smooth_spatial_std=1.0)
+    assert plain > 2.0, plain  # PPO alone learns the chattering optimum (2.83)
+    # squared-difference penalty 10 |d|^2 vs reward 2 |d/2 - 1|^2 per step pair: optimum |d| ~ 0.13
+    assert temporal < 0.5 * plain, (plain, temporal)
+    assert spatial < 0.5 * plain, (plain, spatial)
+
+
+def test_temporal_smoothness_is_masked_at_episode_ends():
+    """On the Bandit every step ends an episode: no two consecutive observations share one, so the
+    temporal term is zero and training is bit-for-bit the unregularised run."""
+    c = tiny_config(num_envs=16, num_steps=4, reward_scale=1.0, total_steps=16 * 4 * 5)
+    a = jax.jit(ppo.make_train(c, Bandit()))(jax.random.PRNGKey(0))
+    b = jax.jit(ppo.make_train(ppo.replace(c, smooth_temporal=100.0), Bandit()))(jax.random.PRNGKey(0))
+    for x, y in zip(jax.tree_util.tree_leaves(a["runner_state"].params), jax.tree_util.tree_leaves(b["runner_state"].params)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+
+
+def test_smoothness_config_validated():
+    with pytest.raises(cfg.ConfigError, match="smooth_temporal must be >= 0"):
+        ppo.validate_config(ppo.replace(ppo.load_config("particle"), smooth_temporal=-1.0))
+    with pytest.raises(cfg.ConfigError, match="smooth_spatial_std"):
+        ppo.validate_config(ppo.replace(ppo.load_config("particle"), smooth_spatial_std=float("nan")))
+
+
 def test_particle_full_reduction_return_rises():
     """A CI-sized run of the shipped particle config: the mean episode return must rise clearly."""
     c = ppo.load_config("particle")
