@@ -22,7 +22,7 @@ SEEDS=${SEEDS:-2}
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
-  [quadrotor]=${QUADROTOR_SEEDS:-$SEEDS}
+  [quadrotor]=${QUADROTOR_SEEDS:-3}
 )
 declare -A PER_PROCESS=([particle]=0 [astrobee]=1 [quadrotor]=0)
 RUNS=${RUNS:-runs/policies}

@@ -14,7 +14,13 @@
 #   * quadrotor: initial log-std -1.5 (std 0.22 in normalised thrust, ~0.4 N per rotor, vs ~1 N at
 #     -0.5); over the first 1.3 M steps both learned at about the same rate, so it is not critical;
 #     more steps (8 M): its return still rises at 3 M.
-# return_threshold: ~25 % of the geometric controller's return on the MDP (~197 in 5 s episodes).
+#   * quadrotor: entropy bonus 0.02 and CAPS smoothness regularisation (temporal 1, spatial 1 at
+#     sigma 0.1). Without them the exploration std collapsed to ~0.03 and the policy settled into a
+#     chattering limit cycle (rotor commands jumping ~1 N per step, omega error ~0.46 rad/s, 6.1 cm on
+#     the planned references); smoothing alone removed the chatter (settled error 4.1 -> 1.8 cm), the
+#     entropy bonus then let it learn the aggressive initial transient (max tilt ~13 deg without it vs
+#     the geometric controller's ~35 deg). Single-seed trials are in BENCHMARKS.md ("Quadrotor").
+# return_threshold: ~25 % of the geometric controller's return on the MDP (151 in 5 s episodes).
 total_steps: 8000000
 num_envs: 256
 num_steps: 32
@@ -23,7 +29,7 @@ num_minibatches: 8
 gamma: 0.99
 gae_lambda: 0.95
 clip_eps: 0.2
-ent_coef: 0.0
+ent_coef: 0.02
 vf_coef: 0.5
 max_grad_norm: 0.5
 lr: 0.001
@@ -35,7 +41,10 @@ activation: tanh
 init_log_std: -1.5
 obs_clip: 10.0
 reward_scale: 0.1
-return_threshold: 50.0
+return_threshold: 40.0
 normalize_observations: true
 bootstrap_truncation: true
 clip_value: false
+smooth_temporal: 1.0
+smooth_spatial: 1.0
+smooth_spatial_std: 0.1

@@ -22,10 +22,10 @@ action:                        # a = 0 is hover (m g / 4 = 1.22625 N); a = 1 is 
 dt: 0.02                       # s
 substeps: 4
 costs:
-  c_r: 0.5
+  c_r: 5.0                     # 1/m; 0.5 (as particle/Astrobee) left the cost nearly flat beyond the tanh's ~0.4 m
   a_r: 5.0
   c_R: 0.3
-  c_xi: 0.1
+  c_xi: 0.05                   # 0.1 before: it charged the fast recovery from the initial offset
   c_u: 0.05
 rho:                           # hover (m g) plus wrench noise, through the inverse mixer (QuadrotorRho)
   # Roll/pitch torque noise integrates twice into tilt and then into falling, so it is kept tiny;
