@@ -44,7 +44,7 @@ for system in $SYSTEMS; do
   together=$n
   [ "${PER_PROCESS[$system]}" = 1 ] && together=1
   "$EQTRACK" train --system "$system" --all-variants --seeds "$together" --steps "${STEPS[$system]}" \
-    --out "$RUNS/$system" --skip-done --quiet
+    --out "$RUNS/$system" --skip-done --overwrite --quiet
   mkdir -p "policies/$system"
   for run in "$RUNS/$system"/*/; do
     variant=$(basename "$run")
@@ -57,7 +57,7 @@ for system in $SYSTEMS; do
   if [ "$together" = 1 ]; then  # the other seeds, one process each (the shipped default stays seed 0's run)
     for ((k = 1; k < n; k++)); do
       "$EQTRACK" train --system "$system" --all-variants --seeds 1 --first-seed "$k" --steps "${STEPS[$system]}" \
-        --out "$RUNS/${system}_seed$k" --skip-done --quiet
+        --out "$RUNS/${system}_seed$k" --skip-done --overwrite --quiet
       for run in "$RUNS/${system}_seed$k"/*/; do ship_run "$run" "$system"; done
     done
   fi

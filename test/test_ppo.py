@@ -193,6 +193,22 @@ def test_resume_reproduces_uninterrupted_run(tmp_path):
     assert eqtrack(["train", "--resume", str(tmp_path / "cut"), "--quiet", "--check-envs", "0"]) == 2
 
 
+def test_train_refuses_to_overwrite_a_previous_run(tmp_path, capsys):
+    conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 2))
+    common = ["train", "--system", "particle", "--variant", "tr3", "--seeds", "2", "--config", str(conf),
+              "--quiet", "--check-envs", "0", "--out", str(tmp_path / "run")]
+    _run_cli(common)
+    before = (tmp_path / "run" / "seed_1.npz").read_bytes()
+    assert eqtrack(common) == 2  # refused: nothing of the first run is touched
+    assert "holds a previous run" in capsys.readouterr().err
+    assert (tmp_path / "run" / "seed_1.npz").read_bytes() == before
+    # --overwrite replaces it, and leaves no stale file of the old run (seed_1 of 2 seeds, now 1 seed)
+    one = [a if a != "2" else "1" for a in common]
+    _run_cli(one + ["--overwrite"])
+    assert (tmp_path / "run" / "seed_0.npz").is_file() and not (tmp_path / "run" / "seed_1.npz").exists()
+    assert json.loads((tmp_path / "run" / "run.json").read_text())["seeds"] == [0]
+
+
 def test_config_rejects_unknown_keys(tmp_path):
     text = (ppo.CONFIG_DIR / "particle.yaml").read_text() + "\nlearning_rate: 0.1\n"
     (tmp_path / "bad.yaml").write_text(text)

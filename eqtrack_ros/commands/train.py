@@ -168,8 +168,26 @@ def default_chunk(num_updates: int) -> int:
 # --- one run ------------------------------------------------------------------------------------------
 
 
+RUN_FILES = ("checkpoint.json", "checkpoint.npz", "run.json", "policy.json", "policy.npz", "curves.csv", "curve.png",
+             "config.yaml", "git_commit.txt")
+
+
+def clear_previous_run(out: Path, overwrite: bool) -> None:
+    """A directory that already holds a run is only reused on purpose: refuse, or (overwrite) remove that
+    run's files first, so no stale seed or policy file of the old run is left beside the new one."""
+    found = [f for f in ("checkpoint.json", "run.json", "policy.json") if (out / f).is_file()]
+    if not found:
+        return
+    if not overwrite:
+        raise cfg.ConfigError(f"{out}: holds a previous run ({', '.join(found)}); pass --resume {out} to continue it, "
+                              "--overwrite to replace it, or choose another --out")
+    for f in [*(out / n for n in RUN_FILES), *out.glob("seed_*.json"), *out.glob("seed_*.npz")]:
+        if f.is_file():
+            f.unlink()
+
+
 def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, chunk_updates=None,
-              resume=False, stop_after=None, progress=True, check_envs: int = 128) -> dict:
+              resume=False, stop_after=None, progress=True, check_envs: int = 128, overwrite: bool = False) -> dict:
     """Train (or resume) one (system, variant) over `seeds` into `out`; returns the run summary."""
     import jax
     from tqdm import tqdm
@@ -188,6 +206,8 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
         "steps": int(steps), "num_updates": n_up, "env_steps_per_seed": n_up * c.batch_size,
         "chunk_updates": chunk, "config_hash": cfg.stable_hash(c), "profile_hash": env.system.hash(),
     }
+    if not resume:
+        clear_previous_run(out, overwrite)
     out.mkdir(parents=True, exist_ok=True)
     start, metrics, state = 0, {}, None
     elapsed_before = 0.0
@@ -356,7 +376,8 @@ def _cmd_train(args) -> int:
                 summaries[v] = done
             else:
                 summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, args.checkpoint_every,
-                                         progress=not args.quiet, check_envs=args.check_envs)
+                                         progress=not args.quiet, check_envs=args.check_envs,
+                                         overwrite=args.overwrite)
             _report(summaries[v])
         fig = draw_fig1(args.system, out, variants, c.return_threshold)
         table = {v: {"steps_to_threshold": s["steps_to_threshold"], "final_mean_episode_return": s["final_mean_episode_return"],
@@ -368,7 +389,7 @@ def _cmd_train(args) -> int:
         return 0
     variant = get_variant(args.system, args.variant).name
     s = train_one(args.system, variant, seeds, steps, out, c, args.checkpoint_every, stop_after=args.stop_after,
-                  progress=not args.quiet, check_envs=args.check_envs)
+                  progress=not args.quiet, check_envs=args.check_envs, overwrite=args.overwrite)
     _report(s)
     return 0
 
@@ -422,6 +443,8 @@ def register(sub) -> None:
     p.add_argument("--resume", help="continue the interrupted run in this directory")
     p.add_argument("--checkpoint-every", type=int, help="updates between checkpoints (default: 1/20 of the run)")
     p.add_argument("--stop-after", type=int, help=argparse_suppress())
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a previous run found in the output directory (default: refuse)")
     p.add_argument("--skip-done", action="store_true",
                    help="with --all-variants: reuse a variant's finished run with identical settings")
     p.add_argument("--check-envs", type=int, default=128,
