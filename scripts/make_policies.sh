@@ -16,15 +16,16 @@ cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
 SEEDS=${SEEDS:-2}
-# Seeds per system. Particle and quadrotor train theirs together (vmapped) in one process; Astrobee trains
-# one seed per process (--first-seed k): two vmapped Astrobee seeds deadlock XLA:CPU (jax 0.10.2) on this
-# machine (every thread parked on a futex after ~20 CPU-s; one seed, or two of the other systems, run fine).
+# Seeds per system. The particle trains its seeds together (vmapped) in one process; Astrobee and the
+# quadrotor train one seed per process (--first-seed k): vmapped seeds of those two deadlock XLA:CPU
+# (jax 0.10.2) on this machine (two Astrobee seeds, and three quadrotor seeds with the smoothing config:
+# every thread parked on a futex after ~15-20 CPU-s; one seed per process runs fine).
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
   [quadrotor]=${QUADROTOR_SEEDS:-3}
 )
-declare -A PER_PROCESS=([particle]=0 [astrobee]=1 [quadrotor]=0)
+declare -A PER_PROCESS=([particle]=0 [astrobee]=1 [quadrotor]=1)
 RUNS=${RUNS:-runs/policies}
 declare -A STEPS=(
   [particle]=${PARTICLE_STEPS:-2000000}
