@@ -32,14 +32,10 @@ demo: $(STAMP)
 		$(VENV)/bin/eqtrack verify-symmetry && $(VENV)/bin/eqtrack rollout --system particle --steps 200; \
 	fi
 
-# Placeholder: regenerates the shipped policies/ once scripts/make_policies.sh
-# exists (written by later work); until then it only says so.
+# Regenerates the shipped policies/ (every variant, every seed, learning curves, Fig. 1 panels):
+# scripts/make_policies.sh documents the seeds, budgets and overrides (SYSTEMS=..., SEEDS=...).
 policies: $(STAMP)
-	@if [ -x scripts/make_policies.sh ] || [ -f scripts/make_policies.sh ]; then \
-		PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash scripts/make_policies.sh; \
-	else \
-		echo "scripts/make_policies.sh not present yet; nothing to do"; \
-	fi
+	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash scripts/make_policies.sh
 
 bench: $(STAMP)
 	$(VPY) bench/env_throughput.py

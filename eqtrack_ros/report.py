@@ -54,13 +54,23 @@ def _curves(system: str, variant: str, runs: Path | None) -> Path | None:
     return next((c for c in cands if c.is_file()), None)
 
 
+# A rollout whose state blew up (e.g. a quadrotor spinning ever faster after it left the bounds) has
+# non-finite errors, and so has any mean over it: said in words rather than printed as "nan".
+NON_FINITE = "diverged (non-finite)"
+
+
+def _ranked(m: float) -> float:
+    """Comparison value of a mean error: a non-finite one (a diverged rollout) is worse than any number."""
+    return m if math.isfinite(m) else math.inf
+
+
 def _cell(agg, k, significant: bool = False):
     """Table I precision (cm: 1 decimal, rad: 2), or 3 significant digits for the small settled errors."""
     if k not in agg:
         return "-"
     m, s = agg[k]["mean"], agg[k]["std"]
     if not math.isfinite(m):
-        return "nan"
+        return NON_FINITE
     if significant:
         return f"{m:.3g} ± {s:.2g}"
     d = 1 if k in ("position_cm", "velocity_cm_s") else 2
@@ -148,7 +158,7 @@ def _goals(results) -> list[str]:
         ctrl = next((r for r in rows if r["kind"] == "controller"), None)
         if full in by and base in by:
             f, b = by[full]["summary"]["rms"], by[base]["summary"]["rms"]
-            worse = [k for k in f if f[k]["mean"] >= b[k]["mean"]]
+            worse = [k for k in f if _ranked(f[k]["mean"]) >= _ranked(b[k]["mean"])]
             verdict = "met" if not worse else f"NOT met (not better on {', '.join(worse)})"
             lines.append(f"- {system_name}: full reduction `{full}` beats `baseline` on every metric: **{verdict}**.")
         else:
@@ -197,8 +207,9 @@ def _comparisons(results) -> list[str]:
                 if p[i] is None or k not in r["summary"]["rms"]:
                     continue
                 ours, theirs = r["summary"]["rms"][k]["mean"], p[i][0]
-                word = "better" if ours < theirs else "worse"
-                parts.append(f"{names[i]} {ours:.3g} vs {theirs:.3g} ({word})")
+                word = "better" if _ranked(ours) < theirs else "worse"
+                shown = f"{ours:.3g}" if math.isfinite(ours) else NON_FINITE
+                parts.append(f"{names[i]} {shown} vs {theirs:.3g} ({word})")
             div = r["summary"]["diverged"]
             note = (f" Diverged (position error beyond the termination bound) on {div} of "
                     f"{r['summary']['trajectories'] * r['summary']['seeds']} rollouts." if div else "")

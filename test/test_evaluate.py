@@ -151,6 +151,31 @@ def test_report_table(tmp_path):
     assert (tmp_path / "fig" / "eval_particle_pd.png").is_file()
 
 
+def test_report_says_diverged_for_non_finite_errors():
+    """A baseline whose rollouts blew up (NaN errors) is 'diverged' in the table, worse than any number in
+    the goals and in the comparison with the paper."""
+    from eqtrack_ros import report
+    from eqtrack_ros.systems import make_system
+
+    nan, fields = float("nan"), ("position_cm", "velocity_cm_s", "rotation_rad", "angular_velocity_rad_s")
+
+    def row(name, value, diverged):
+        agg = {k: {"mean": value, "std": 0.0} for k in fields}
+        return {"kind": "variant", "name": name, "source": "-", "wall_s": 1.0,
+                "summary": {"rms": agg, "diverged": diverged, "trajectories": 20, "seeds": 3,
+                            "protocol": {"duration_s": 100.0}}}
+
+    rows = [row("baseline", nan, 60), row("se2xr", 3.5, 0)]
+    results = {"quadrotor": (make_system("quadrotor"), rows)}
+    assert report._cell(rows[0]["summary"]["rms"], "position_cm") == report.NON_FINITE
+    goals = report._goals(results)
+    assert any("beats `baseline` on every metric: **met**" in g for g in goals), goals
+    rows[1]["summary"]["rms"]["position_cm"]["mean"] = nan  # a diverged full reduction is not better
+    assert any("beats `baseline` on every metric: **NOT met" in g for g in report._goals(results))
+    line = next(c for c in report._comparisons(results) if "Baseline" in c)
+    assert f"r {report.NON_FINITE} vs 66.3 (worse)" in line and "60 of 60" in line
+
+
 def test_particle_lower_bound_is_below_every_controller():
     """bounds.py: the optimal-control bound flies through system.step at its own cost (check=True) and lies
     below what the PD baseline and the shipped tr3xr3 policy achieve on the same references and x_0."""
