@@ -49,7 +49,7 @@ termination:
   max_position_error: 4.0
   max_velocity_error: 10.0
   max_angular_speed: 15.0
-  penalty: 2000.0               # > the cost of flying on untracked (~ -7 per step x 250 with c_r 5): ending early must not pay
+  penalty: 200.0
   episode_steps: 250           # 5 s (longer, the open-loop reference itself drifts out of bounds)
 reference:
   position_amplitude: [2.0, 2.0, 1.0]
