@@ -590,7 +590,11 @@ def test_closed_loop_bag_round_trips(tmp_path):
     bag = tmp_path / "flight"
     try:
         p = subprocess.run([str(BIN / "closed_loop"), "--system", system, *ctrl, "--duration", "2", "--seed", "3",
-                            # time for this listener to discover the tracker's publishers before the sim steps
+                            # the sim steps only once this listener is matched too (a third reader of odom, /clock
+                            # and the commands), then after a further delay; a fixed delay alone was not enough on
+                            # a loaded machine (CI: the listener joined 3 diagnostics before the end)
+                            "--sim-param", "min_subscribers:=3", "--sim-param", "min_clock_subscribers:=3",
+                            "--sim-param", "min_command_subscribers:=3",
                             "--sim-param", "start_delay:=3.0", "--bag", str(bag)], env=env, capture_output=True, text=True, timeout=300,
                            stdin=subprocess.DEVNULL, cwd=tmp_path)
         time.sleep(0.5)
