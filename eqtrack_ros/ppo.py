@@ -254,20 +254,30 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
         )
         return (rs, stats), (raw_obs, a, lp, value, r_train, d)
 
-    smooth = c.smooth_temporal > 0 or c.smooth_spatial > 0
+    def smoothness(params, mu, extra):
+        """CAPS terms (see PPOConfig) from the arrays `smoothing_inputs` put in the batch for the enabled terms."""
+        loss = jnp.float32(0.0)
+        if "x_next" in extra:
+            d2 = jnp.sum((mu - actor(params, extra["x_next"])) ** 2, -1)
+            same = extra["same_episode"]
+            loss = loss + c.smooth_temporal * jnp.sum(same * d2) / jnp.maximum(jnp.sum(same), 1.0)
+        if "x_noisy" in extra:
+            loss = loss + c.smooth_spatial * jnp.mean(jnp.sum((mu - actor(params, extra["x_noisy"])) ** 2, -1))
+        return loss
 
-    def smoothness(params, mu, x_next, same_episode, x_noisy):
-        """CAPS terms (see PPOConfig): temporal over consecutive steps of an episode, spatial around x."""
-        temporal = spatial = jnp.float32(0.0)
+    def smoothing_inputs(x, d, last_x, key):
+        """Per-sample inputs of the enabled CAPS terms only (nothing is built or shuffled for a term that is off)."""
+        extra = {}
         if c.smooth_temporal > 0:
-            d2 = jnp.sum((mu - actor(params, x_next)) ** 2, -1)
-            temporal = jnp.sum(same_episode * d2) / jnp.maximum(jnp.sum(same_episode), 1.0)
+            # o_t+1 of the same episode (the obs after a done is a fresh episode's: masked out)
+            extra["x_next"] = jnp.concatenate([x[1:], last_x[None]], 0)
+            extra["same_episode"] = 1.0 - d
         if c.smooth_spatial > 0:
-            spatial = jnp.mean(jnp.sum((mu - actor(params, x_noisy)) ** 2, -1))
-        return c.smooth_temporal * temporal + c.smooth_spatial * spatial
+            extra["x_noisy"] = x + c.smooth_spatial_std * jax.random.normal(key, x.shape)
+        return extra
 
     def loss_fn(params, batch):
-        x, a, old_lp, old_v, adv, target = batch[:6]
+        x, a, old_lp, old_v, adv, target, extra = batch
         mu = actor(params, x)
         lp = log_prob(mu, params["log_std"], a)
         ratio = jnp.exp(lp - old_lp)
@@ -280,8 +290,8 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
             vf = 0.5 * jnp.maximum((v - target) ** 2, (v_clipped - target) ** 2).mean()
         entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
         loss = pg + c.vf_coef * vf - c.ent_coef * entropy
-        if smooth:
-            loss = loss + smoothness(params, mu, *batch[6:])
+        if extra:
+            loss = loss + smoothness(params, mu, extra)
         return loss, (pg, vf)
 
     grad_fn = jax.value_and_grad(loss_fn, has_aux=True)
@@ -291,20 +301,18 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
             key, k_roll, k_epochs, k_noise = jax.random.split(rs.key, 4)
         else:
             key, k_roll, k_epochs = jax.random.split(rs.key, 3)
+            k_noise = None
         rs = rs._replace(key=key)
         zero = jnp.float32(0.0)
         (rs, stats), traj = jax.lax.scan(env_step, (rs, (zero, zero, zero)), jax.random.split(k_roll, c.num_steps))
         raw_obs, a, lp, value, r, d = traj
         x = norm(rs.obs_norm, raw_obs)
-        last_v = critic(rs.params, norm(rs.obs_norm, rs.obs))
+        last_x = norm(rs.obs_norm, rs.obs)  # the observation after the rollout's last step
+        last_v = critic(rs.params, last_x)
         next_v = jnp.concatenate([value[1:], last_v[None]], 0)
         adv, target = gae(r, value, next_v, d, c.gamma, c.gae_lambda)
-        data = (x, a, lp, value, adv, target)
-        if smooth:
-            # o_t+1 of the same episode (the obs after a done is a fresh episode's: masked out).
-            x_next = jnp.concatenate([x[1:], norm(rs.obs_norm, rs.obs)[None]], 0)
-            x_noisy = x + c.smooth_spatial_std * jax.random.normal(k_noise, x.shape) if c.smooth_spatial > 0 else x
-            data = data + (x_next, 1.0 - d, x_noisy)
+        extra = smoothing_inputs(x, d, last_x, k_noise)
+        data = (x, a, lp, value, adv, target, extra)
         data = jax.tree_util.tree_map(lambda z: z.reshape((c.batch_size,) + z.shape[2:]), data)
 
         def epoch(carry, k):
