@@ -33,7 +33,7 @@ declare -A STEPS=(
   [quadrotor]=${QUADROTOR_STEPS:-8000000}
 )
 SYSTEMS=${SYSTEMS:-particle astrobee quadrotor}
-ship_run() {  # ship_run RUN_DIR SYSTEM: best-seed policy + curves (seed-0 run only) and every seed's files
+ship_run() {  # ship_run RUN_DIR SYSTEM: every seed's policy files of a finished run into policies/
   local run=$1 system=$2 variant
   variant=$(basename "$run")
   [ -f "$run/policy.json" ] || return 0

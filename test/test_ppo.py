@@ -207,6 +207,15 @@ def test_train_refuses_to_overwrite_a_previous_run(tmp_path, capsys):
     _run_cli(one + ["--overwrite"])
     assert (tmp_path / "run" / "seed_0.npz").is_file() and not (tmp_path / "run" / "seed_1.npz").exists()
     assert json.loads((tmp_path / "run" / "run.json").read_text())["seeds"] == [0]
+    # --all-variants refuses before training any variant when one of them holds a previous run
+    out = tmp_path / "all"
+    (out / "tr3").mkdir(parents=True)
+    (out / "tr3" / "run.json").write_text("{}")
+    allv = ["train", "--system", "particle", "--all-variants", "--seeds", "1", "--config", str(conf), "--quiet",
+            "--check-envs", "0", "--out", str(out)]
+    assert eqtrack(allv) == 2
+    assert "holds a previous run" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["tr3"]  # tr3xr3 (trained first) was not started
 
 
 def test_config_rejects_unknown_keys(tmp_path):

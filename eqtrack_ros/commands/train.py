@@ -172,15 +172,20 @@ RUN_FILES = ("checkpoint.json", "checkpoint.npz", "run.json", "policy.json", "po
              "config.yaml", "git_commit.txt")
 
 
+def refuse_previous_run(out: Path, overwrite: bool) -> bool:
+    """True when `out` holds a previous run (to be replaced: overwrite); without overwrite that is an error."""
+    found = [f for f in ("checkpoint.json", "run.json", "policy.json") if (out / f).is_file()]
+    if found and not overwrite:
+        raise cfg.ConfigError(f"{out}: holds a previous run ({', '.join(found)}); pass --resume {out} to continue it, "
+                              "--overwrite to replace it, or choose another --out")
+    return bool(found)
+
+
 def clear_previous_run(out: Path, overwrite: bool) -> None:
     """A directory that already holds a run is only reused on purpose: refuse, or (overwrite) remove that
     run's files first, so no stale seed or policy file of the old run is left beside the new one."""
-    found = [f for f in ("checkpoint.json", "run.json", "policy.json") if (out / f).is_file()]
-    if not found:
+    if not refuse_previous_run(out, overwrite):
         return
-    if not overwrite:
-        raise cfg.ConfigError(f"{out}: holds a previous run ({', '.join(found)}); pass --resume {out} to continue it, "
-                              "--overwrite to replace it, or choose another --out")
     for f in [*(out / n for n in RUN_FILES), *out.glob("seed_*.json"), *out.glob("seed_*.npz")]:
         if f.is_file():
             f.unlink()
@@ -368,9 +373,14 @@ def _cmd_train(args) -> int:
 
         # the full reduction first: it is the deployed policy, so it is ready soonest
         variants = sorted(variant_names(args.system), key=lambda v: v != FULL_REDUCTION[args.system])
+        finished = {v: _finished_run(out / v, args.system, v, seeds, steps, c) if args.skip_done else None
+                    for v in variants}
+        for v in variants:  # refuse before training anything, not after the first variants ran
+            if finished[v] is None:
+                refuse_previous_run(out / v, args.overwrite)
         summaries = {}
         for v in variants:
-            done = _finished_run(out / v, args.system, v, seeds, steps, c) if args.skip_done else None
+            done = finished[v]
             if done is not None:
                 print(f"{args.system}/{v}: reusing the finished identical run in {out / v}")
                 summaries[v] = done
