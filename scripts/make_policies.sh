@@ -3,7 +3,7 @@
 # per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
 #   make policies            # or: bash scripts/make_policies.sh
 # Override with SEEDS=... (or PARTICLE_SEEDS=... etc.), PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
-# Ships policies/<system>/<variant>.{npz,json} (the best seed of the seed-0 run: the tracker default) and
+# Ships policies/<system>/<variant>.{npz,json} (seed 0's policy: the tracker default) and
 # every seed as policies/<system>/<variant>/seed_<k>.{npz,json} (eqtrack evaluate/report: mean ± std).
 # Training runs land in $RUNS/<system>/<variant>/ (checkpoints, per-seed policies); finished runs
 # with identical settings are reused (--skip-done), interrupted ones can be continued with
@@ -15,17 +15,17 @@ export XLA_FLAGS="${XLA_FLAGS:---xla_cpu_multi_thread_eigen=false intra_op_paral
 cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
-SEEDS=${SEEDS:-2}
-# Seeds per system. The particle trains its seeds together (vmapped) in one process; Astrobee and the
-# quadrotor train one seed per process (--first-seed k): vmapped seeds of those two deadlock XLA:CPU
-# (jax 0.10.2) on this machine (two Astrobee seeds, and three quadrotor seeds with the smoothing config:
-# every thread parked on a futex after ~15-20 CPU-s; one seed per process runs fine).
+SEEDS=${SEEDS:-5}
+# Seeds per system, one seed per process (--first-seed k) for every system: vmapped seeds deadlock
+# XLA:CPU (jax 0.10.2) on this 2-core machine — two Astrobee seeds, three quadrotor seeds with the
+# smoothing config, five particle seeds (2026-12-16): every thread parked on a futex after ~15-20 CPU-s;
+# one seed per process runs fine. The shipped default policy is seed 0's.
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
-  [quadrotor]=${QUADROTOR_SEEDS:-3}
+  [quadrotor]=${QUADROTOR_SEEDS:-$SEEDS}
 )
-declare -A PER_PROCESS=([particle]=0 [astrobee]=1 [quadrotor]=1)
+declare -A PER_PROCESS=([particle]=1 [astrobee]=1 [quadrotor]=1)
 RUNS=${RUNS:-runs/policies}
 declare -A STEPS=(
   [particle]=${PARTICLE_STEPS:-2000000}

@@ -84,6 +84,16 @@ def stop_process(proc: subprocess.Popen, timeout: float = 15.0):
     return proc.returncode
 
 
+# Producers before consumers: the sim first (no more odometry, so no more commands), the recorder last, so
+# an interrupted flight's bag holds everything the other processes published up to their exit.
+STOP_ORDER = ("sim", "tracker", "reference", "recorder")
+
+
+def stop_all(procs: dict, timeout: float = 15.0) -> dict:
+    """stop_process for every process in STOP_ORDER; returns {name: exit code}."""
+    return {name: stop_process(procs[name], timeout) for name in STOP_ORDER if name in procs}
+
+
 def fly(args) -> dict:
     """Run one flight; returns the summary (raises RuntimeError with the logs' tails on failure)."""
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -142,11 +152,10 @@ def fly(args) -> dict:
             raise RuntimeError(f"sim exited with code {procs['sim'].returncode}")
         time.sleep(0.5)  # let the last command and diagnostics reach the recorder
     except RuntimeError as exc:
-        for p in procs.values():
-            stop_process(p, 5.0)
+        stop_all(procs, 5.0)
         raise RuntimeError(f"{exc}\n" + _tails(logdir)) from None
-    finally:
-        codes = {name: stop_process(p) for name, p in procs.items()}
+    finally:  # also on SIGINT/SIGTERM (KeyboardInterrupt / SystemExit): the bag is finalised
+        codes = stop_all(procs)
         for fh in logs.values():
             fh.close()
     wall = time.monotonic() - t0
@@ -263,6 +272,9 @@ def main(argv=None) -> int:
     except RuntimeError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # the processes are stopped and the bag finalised (fly's cleanup)
+        print("closed_loop: interrupted; processes stopped, the bag holds the flight so far", file=sys.stderr)
+        return 130
     text = json.dumps(summary, indent=2)
     print(text)
     if args.json:
