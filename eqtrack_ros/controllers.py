@@ -72,11 +72,12 @@ class Gains:
 
 
 # Chosen by bench/tune_controllers.py (tuning seed 1000, 10 references x 100 s, the evaluation protocol
-# otherwise; grids, rule and results in BENCHMARKS.md "Evaluation").
+# otherwise; grids, rule and results in BENCHMARKS.md "Evaluation"). The rotational gains were tuned while
+# e_R lacked Lee's 1/2 (twice the angle): (omega_R, 1) then is (sqrt(2) omega_R, 1/sqrt(2)) now, same law.
 DEFAULT_GAINS: dict[tuple[str, str], Gains] = {
     ("particle", "pd"): Gains(omega_p=2.0, zeta_p=1.0),
-    ("astrobee", "geometric"): Gains(omega_p=1.2, zeta_p=1.0, omega_R=1.0, zeta_R=1.0),
-    ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=20.0, zeta_R=1.0),
+    ("astrobee", "geometric"): Gains(omega_p=1.2, zeta_p=1.0, omega_R=2.0**0.5, zeta_R=0.5**0.5),
+    ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=20.0 * 2.0**0.5, zeta_R=0.5**0.5),
 }
 
 
@@ -94,8 +95,11 @@ def _largest_step(a, b, lower, upper):
 
 
 def _attitude_errors(R, w, R_c, w_c):
-    """e_R = vee(R_c^T R - R^T R_c) / 2, e_w = w - R^T R_c w_c (Lee et al. 2010)."""
-    e_R = lie.vee(R_c.T @ R - R.T @ R_c)
+    """e_R = vee(R_c^T R - R^T R_c) / 2, e_w = w - R^T R_c w_c (Lee et al. 2010); e_R ≈ the small rotation angle.
+
+    (lie.vee reads the skew part, W -> (W - W^T)/2 as a vector, so the Lee's 1/2 is written here.)
+    """
+    e_R = 0.5 * lie.vee(R_c.T @ R - R.T @ R_c)
     return e_R, w - R.T @ R_c @ w_c
 
 

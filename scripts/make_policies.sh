@@ -53,6 +53,7 @@ for system in $SYSTEMS; do
     cp "$run/policy.npz" "policies/$system/$variant.npz"
     cp "$run/policy.json" "policies/$system/$variant.json"
     cp "$run/curves.csv" "policies/$system/${variant}_curves.csv"
+    rm -f "policies/$system/$variant"/seed_*  # no stale seeds from an earlier, larger run
     ship_run "$run" "$system"
   done
   if [ "$together" = 1 ]; then  # the other seeds, one process each (the shipped default stays seed 0's run)

@@ -72,3 +72,19 @@ def test_scale_into_box_keeps_direction():
     v = C.scale_into_box(u, lo, hi)
     np.testing.assert_allclose(v, u / 3.0, rtol=1e-6)
     np.testing.assert_allclose(C.scale_into_box(0.5 * v, lo, hi), 0.5 * v)
+
+
+@pytest.mark.parametrize("axis", range(3))
+def test_attitude_error_is_the_small_rotation_angle(axis):
+    """Lee et al.'s e_R = vee(R_c^T R - R^T R_c) / 2 equals the rotation vector of R_c^T R for small angles
+    (so the rotational gains are natural frequency and damping ratio, as documented)."""
+    from eqtrack_ros import lie
+    from eqtrack_ros.controllers import _attitude_errors
+
+    rot = np.zeros(3)
+    rot[axis] = 1e-2
+    R_c = lie.so3_exp(jnp.asarray([0.3, -0.2, 0.5], jnp.float32))
+    R = R_c @ lie.so3_exp(jnp.asarray(rot, jnp.float32))
+    e_R, e_w = _attitude_errors(R, jnp.zeros(3), R_c, jnp.zeros(3))
+    np.testing.assert_allclose(np.asarray(e_R), rot, atol=2e-5)
+    np.testing.assert_allclose(np.asarray(e_w), 0.0, atol=1e-7)
