@@ -386,7 +386,12 @@ class SeedRunner:
     def __init__(self, trainer: Trainer, num_seeds: int):
         self.trainer = trainer
         self.sharding = seed_sharding(num_seeds)
-        self._init = jax.jit(jax.vmap(trainer.init))
+        # Seeds initialise one after another (lax.map), not vmapped: the orthogonal init's batched QR runs
+        # jaxlib's LAPACK kernels with ParallelBatchMap on XLA:CPU's intra-op pool, and two of them at once
+        # on a 2-thread pool each waited for the other's sub-tasks forever (5 particle, 2 Astrobee or 3
+        # quadrotor seeds deadlocked; gdb: both pool threads in QrFactorization/OrthogonalQr). The values
+        # equal vmap's up to float32 rounding (test_ppo); only the init is sequential, training stays vmapped.
+        self._init = jax.jit(lambda keys: jax.lax.map(trainer.init, keys))
         self._chunks: dict[int, Callable] = {}
 
     def _shard(self, tree):

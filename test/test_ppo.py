@@ -263,3 +263,29 @@ def test_two_devices_equal_one(tmp_path):
     for k in results[1]:
         if k != "devices":
             np.testing.assert_allclose(results[2][k], results[1][k], rtol=1e-6, atol=1e-7, err_msg=k)
+
+
+def test_seed_init_matches_vmap_and_does_not_deadlock():
+    """SeedRunner.init initialises seeds sequentially (lax.map): the same parameters as a vmapped init up to
+    float32 rounding, and 5 particle seeds finish — the vmapped orthogonal init's batched QR deadlocked
+    XLA:CPU's 2-thread intra-op pool (run in a subprocess with a timeout, so a regression fails, not hangs)."""
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent("""
+        import jax, numpy as np
+        from eqtrack_ros import ppo
+        from eqtrack_ros.tracking import TrackingEnv
+        c = ppo.load_config("particle")
+        tr = ppo.make_trainer(c, TrackingEnv("particle", "tr3xr3"), total_steps=c.batch_size * 2)
+        keys = ppo.seed_keys(range(5))
+        ours = ppo.SeedRunner(tr, 5).init(keys)
+        ref = jax.jit(jax.vmap(tr.init))(keys[:2])
+        a, b = ours.params["actor"][0][0][:2], ref.params["actor"][0][0]
+        assert np.allclose(np.asarray(a), np.asarray(b), atol=1e-6), float(np.max(np.abs(a - b)))
+        print("ok", np.asarray(ours.params["log_std"]).shape)
+    """)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ok (5," in r.stdout
