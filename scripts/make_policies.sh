@@ -16,10 +16,10 @@ cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
 SEEDS=${SEEDS:-5}
-# Seeds per system, one seed per process (--first-seed k) for every system: vmapped seeds deadlock
-# XLA:CPU (jax 0.10.2) on this 2-core machine — two Astrobee seeds, three quadrotor seeds with the
-# smoothing config, five particle seeds (2026-12-16): every thread parked on a futex after ~15-20 CPU-s;
-# one seed per process runs fine. The shipped default policy is seed 0's.
+# Seeds per system, one seed per process (--first-seed k) for every system, so that a seed's policy does
+# not depend on how many seeds trained beside it and two processes can share the two cores. (Vmapped seeds
+# used to deadlock XLA:CPU in the batched orthogonal init — fixed in ppo.SeedRunner, 2026-12-16.)
+# The shipped default policy is seed 0's.
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
