@@ -3,15 +3,31 @@
 The ROS node (ros/tracker.py), offline replay (issue 6) and the tests all drive the same
 `TrackerCore`. Per odometry sample it:
   1. validates the input (finite, unit quaternion, increasing stamps, frame ids) and keeps the last
-     good state when it rejects one;
+     good state when it rejects one (`detail(kind)` says what was wrong, e.g. the expected and received
+     frame ids); a stamp more than `time_reset_threshold` (1 s) before the last accepted one is a time
+     reset (a restarted sim, a looped bag, or a single far-future stamp): it is accepted, warned about
+     and counted (`time_resets`), and stamps must increase again from there;
   2. samples the reference at the odometry stamp (x_d, u_d) — or holds the first received pose before
      a reference exists / before it starts, and the final point after it ends;
   3. forms s = (x, x_d, u_d) and calls the controller (p(s) -> π̃ -> lift -> clip) in ONE jitted
-     function, compiled once at construction;
+     function, compiled at construction (hold) and in set_reference once per reference length *bucket*:
+     references are padded to the next power of two (at least 16 points) by points *before* their first
+     one that are never sampled (tau is clamped to the real span), so a sample inside [t_0, t_end] is
+     bit-identical to the unpadded reference's and at most ~log2(longest reference) versions compile;
   4. checks the result: a non-finite command is replaced by the failsafe, and everything is clipped
      to the actuator limits again in numpy, so no command that leaves here can be out of range.
-Staleness is driven by `tick(now)`: when no good odometry arrived for `stale_timeout` seconds of the
-caller's (steady) clock, `tick` returns the system's failsafe command until fresh odometry returns.
+Staleness is driven by `tick(now, stamp_ns=clock)`: when no good odometry arrived for `stale_timeout`
+seconds of the caller's (steady) clock, `tick` returns the system's failsafe command until fresh odometry
+returns. A failsafe never carries the stamp of an odometry message it did not answer: it is stamped with
+the caller's (ROS) clock, unless that clock has not advanced by `stale_timeout` past the last accepted
+odometry stamp, or equals the stamp of the last odometry message received (a frozen sim clock sits at the
+stamp of the odometry a lockstep sim waits on): then it is stamped last accepted stamp + k ns (the k-th
+failsafe since that odometry). Failsafe stamps strictly increase.
+
+Every accepted reference is checked against the actuator limits (u_d sampled every control period, as
+references.check_feasibility, but with a compile per length bucket only): an infeasible one is still
+accepted (commands are clipped anyway), counted (`reference_infeasible`) and warned about once, saying
+where and by how much.
 
 Failsafe (documented per system): the command that holds a level body at rest, u = clip(f⁻¹(x_rest, 0))
 from the system's own inverse dynamics: zero force for the particle, zero wrench for Astrobee (coast —
@@ -46,6 +62,8 @@ REJECT_KINDS = (
     "reference_frame_id",
     "reference_invalid",
 )
+# Accepted inputs that are warned about (and counted) all the same.
+WARN_KINDS = ("reference_infeasible", "time_reset")
 
 MODES = ("waiting", "hold_initial", "pre_start", "tracking", "hold_final", "failsafe")
 
@@ -91,7 +109,7 @@ class ReferenceTrajectory:
 class Command:
     """What the tracker publishes: actuator command u plus the equivalent body wrench (mu, f)."""
 
-    stamp: float  # s: the odometry stamp it answers (or the tick time for a failsafe)
+    stamp: float  # s: the odometry stamp it answers (a failsafe: see TrackerCore.tick)
     u: np.ndarray  # actuator units, within limits
     torque: np.ndarray  # (3,) N·m, body
     force: np.ndarray  # (3,) N, body
@@ -107,6 +125,7 @@ class RuntimeConfig:
     world_frame: str = "world"  # expected odom header.frame_id and reference frame ("" = any)
     body_frame: str = "base_link"  # expected odom child_frame_id ("" = any)
     quaternion_tolerance: float = 0.05  # reject | |q| - 1 | above this
+    time_reset_threshold: float = 1.0  # s: an odometry stamp this far before the last one is a time reset
 
 
 # --- pure conversions (jax-traceable; shared with the simulator and replay) ---------------------
@@ -187,25 +206,76 @@ def build_reference(system, traj: ReferenceTrajectory):
     )
 
 
-def validate_reference(traj: ReferenceTrajectory, world_frame: str = "") -> str | None:
-    """The reject kind for a malformed reference, or None when it is usable."""
+def reference_problem(traj: ReferenceTrajectory, world_frame: str = "") -> tuple[str | None, str]:
+    """(reject kind, what is wrong) for a malformed reference, or (None, "") when it is usable."""
     n = len(traj.times)
     if n == 0:
-        return "reference_empty"
+        return "reference_empty", "the reference has no points"
     if world_frame and traj.frame_id and traj.frame_id != world_frame:
-        return "reference_frame_id"
-    arrays = (traj.times, traj.positions, traj.orientations, traj.angular, traj.linear,
-              traj.angular_acc, traj.linear_acc)
-    if not all(np.all(np.isfinite(a)) for a in arrays) or not math.isfinite(traj.start):
-        return "reference_non_finite"
+        return "reference_frame_id", (f"reference header.frame_id is '{traj.frame_id}', expected '{world_frame}' "
+                                      f"(parameter world_frame)")
+    names = ("times", "positions", "orientations", "angular", "linear", "angular_acc", "linear_acc")
+    arrays = tuple(getattr(traj, name) for name in names)
+    if not math.isfinite(traj.start):
+        return "reference_non_finite", f"non-finite start time {traj.start}"
+    for name, a in zip(names, arrays):
+        bad = ~np.isfinite(np.asarray(a, np.float64))
+        if np.any(bad):
+            k = int(np.argwhere(bad)[0][0])
+            what = "no transform" if name == "orientations" and np.all(bad[k]) else "a non-finite value"
+            return "reference_non_finite", f"point {k} has {what} in {name}"
     shapes = [(n,), (n, 3), (n, 4), (n, 3), (n, 3), (n, 3), (n, 3)]
-    if any(np.shape(a) != s for a, s in zip(arrays, shapes)):
-        return "reference_invalid"
+    for name, a, shape in zip(names, arrays, shapes):
+        if np.shape(a) != shape:
+            return "reference_invalid", f"{name} has shape {np.shape(a)}, expected {shape}"
     if np.any(np.diff(traj.times) <= 0):
-        return "reference_times"
-    if np.any(np.abs(np.linalg.norm(traj.orientations, axis=1) - 1.0) > 0.05):
-        return "reference_invalid"
-    return None
+        k = int(np.argmax(np.diff(traj.times) <= 0)) + 1
+        return "reference_times", (f"point {k} time_from_start {traj.times[k]:.9g} s is not after point {k - 1}'s "
+                                   f"{traj.times[k - 1]:.9g} s")
+    norm_error = np.abs(np.linalg.norm(traj.orientations, axis=1) - 1.0)
+    if np.any(norm_error > 0.05):
+        k = int(np.argmax(norm_error > 0.05))
+        return "reference_invalid", (f"point {k} quaternion norm {np.linalg.norm(traj.orientations[k]):.6g} "
+                                     f"is not within 0.05 of 1")
+    return None, ""
+
+
+def validate_reference(traj: ReferenceTrajectory, world_frame: str = "") -> str | None:
+    """The reject kind for a malformed reference, or None when it is usable (reference_problem says why)."""
+    return reference_problem(traj, world_frame)[0]
+
+
+MIN_BUCKET = 16  # shortest padded reference length
+_FEASIBILITY_CHUNK = 256  # u_d samples per call of the jitted feasibility check (a fixed shape: no recompiles)
+
+
+def reference_bucket(n: int) -> int:
+    """The padded length of an n-point reference: the next power of two, at least MIN_BUCKET."""
+    return max(MIN_BUCKET, 1 << max(int(n) - 1, 0).bit_length())
+
+
+def pad_reference(ref, n: int):
+    """`ref` (SampledReference) padded to n points by copies of its first point placed *before* it.
+
+    For t in [t_0, t_end] searchsorted lands on the same segment shifted by the padding, so sample(t) is
+    bit-identical to the unpadded reference's; only t < t_0 would differ, so callers clamp t to t_0 (the
+    padded reference's own clip already holds t_end). Padding happens in numpy: no per-length jax ops.
+    """
+    T = np.asarray(ref.times, np.float32)
+    pad = int(n) - T.shape[0]
+    if pad < 0:
+        raise ValueError(f"pad_reference: {T.shape[0]} points do not fit in {n}")
+    if pad == 0:
+        return ref
+    step = np.float32(max(1.0, abs(float(T[0])) * 1e-6))  # strictly increasing in float32 too
+    times = np.concatenate([T[0] - step * np.arange(pad, 0, -1, dtype=np.float32), T]).astype(np.float32)
+
+    def front(a):
+        a = np.asarray(a)
+        return np.concatenate([np.broadcast_to(a[:1], (pad,) + a.shape[1:]), a])
+
+    return type(ref)(ref.system, times, front(ref.R), front(ref.r), front(ref.w), front(ref.v),
+                     front(ref.w_dot), front(ref.v_dot))
 
 
 # --- the tracker core -----------------------------------------------------------------------------
@@ -219,6 +289,8 @@ class _Counters:
     failsafe_count: int = 0  # transitions into failsafe
     failsafe_commands: int = 0
     non_finite_outputs: int = 0
+    infeasible_references: int = 0  # accepted references whose u_d leaves the actuator limits
+    time_resets: int = 0  # odometry stamps jumping back by more than time_reset_threshold
 
 
 class TrackerCore:
@@ -244,14 +316,20 @@ class TrackerCore:
             mu, f = body_wrench(system, u)
             return u, mu, f, ok
 
-        def track(ref, tau, position, orientation, angular, linear):
-            x_d, u_d = ref.sample(tau)
+        def track(ref, t0, tau, position, orientation, angular, linear):
+            # ref is padded before t0 (pad_reference): clamping to t0 keeps every sample on the real points
+            x_d, u_d = ref.sample(jnp.maximum(tau, t0))
             return law(position, orientation, angular, linear, x_d, jnp.asarray(u_d, jnp.float32))
 
-        # One compiled function per path (hold / track); SampledReference is a pytree, so `track` compiles
-        # once per reference length, in set_reference, never inside a control step.
+        def actions(ref, t0, times):  # u_d at `times` (feasibility check)
+            return jax.vmap(lambda t: ref.action(jnp.maximum(t, t0)))(times)
+
+        # One compiled function per path (hold / track); SampledReference is a pytree, so `track` (and the
+        # feasibility check) compile once per reference length bucket, in set_reference, never inside a
+        # control step.
         self._law = jax.jit(law)
         self._track = jax.jit(track)
+        self._actions = jax.jit(actions)
         self._rest = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))
         self._warm_up()
 
@@ -261,12 +339,21 @@ class TrackerCore:
         self.counters = _Counters()
         self.warned: set[str] = set()
         self.mode = "waiting"
-        self.reference = None  # SampledReference
+        self.reference = None  # SampledReference (as received)
+        self._padded = None  # the same, padded to its length bucket (what the jitted step samples)
+        self._t0 = np.float32(0.0)  # its first real time
         self.trajectory: ReferenceTrajectory | None = None
+        self.feasibility = None  # references.Feasibility of the current reference
+        self.details: dict[str, str] = {}  # kind -> what was wrong the last time (rejects and WARN_KINDS)
+        self._last_reference_error = ""
         self._hold = None  # (x_d, u_d) for hold modes
         self._hold_kind = None
         self._first_pose = None
         self._last_stamp = -math.inf
+        self._last_stamp_ns = None  # last accepted odometry stamp, ns
+        self._last_seen_ns = None  # last received odometry stamp (accepted or not), ns
+        self._last_failsafe_ns = None
+        self._failsafe_seq = 0  # failsafe commands since the last accepted odometry
         self._last_good_time = None  # caller's steady clock
 
     def _warm_up(self):
@@ -276,58 +363,143 @@ class TrackerCore:
         jax.block_until_ready(self._law(p, q, np.zeros(3, np.float32), np.zeros(3, np.float32), x_d, u_d))
 
     def compile_count(self) -> int:
-        """Compiled versions of the control step (hold + one per reference length; never per step)."""
+        """Compiled versions of the control step: hold + one per reference length bucket (reference_bucket),
+        so at most ~log2(longest reference) ever; never per step. The feasibility check's own compiles (also
+        one per bucket) are feasibility_compile_count()."""
         return int(self._law._cache_size()) + int(self._track._cache_size())
 
+    def feasibility_compile_count(self) -> int:
+        return int(self._actions._cache_size())
+
     # -- inputs ------------------------------------------------------------------------------------
-    def _reject(self, kind: str) -> str | None:
-        """Count a rejected input; returns the kind the first time it occurs (for a one-time warning)."""
-        self.counters.rejected[kind] += 1
+    def _once(self, kind: str, detail: str) -> str | None:
+        """Record what happened; returns the kind the first time it occurs (for a one-time warning)."""
+        self.details[kind] = detail
         if kind in self.warned:
             return None
         self.warned.add(kind)
         return kind
 
+    def _reject(self, kind: str, detail: str = "") -> str | None:
+        """Count a rejected input; returns the kind the first time it occurs (for a one-time warning)."""
+        self.counters.rejected[kind] += 1
+        if kind.startswith("reference_"):
+            self._last_reference_error = f"{kind}: {detail}" if detail else kind
+        return self._once(kind, detail)
+
+    def detail(self, kind: str) -> str:
+        """What was wrong the last time an input of this kind was rejected or warned about ("" if never)."""
+        return self.details.get(kind, "")
+
     def set_reference(self, traj: ReferenceTrajectory) -> tuple[bool, str | None]:
-        """Adopt a new reference; returns (accepted, reason-to-warn-once or None)."""
-        kind = validate_reference(traj, self.config.world_frame)
+        """Adopt a new reference; returns (accepted, kind to warn about once or None).
+
+        A rejected reference keeps the previous one (kind: a REJECT_KINDS entry). An accepted one whose u_d
+        leaves the actuator limits is kept all the same (kind 'reference_infeasible' the first time;
+        counted, `detail` and `feasibility` say where and by how much).
+        """
+        kind, detail = reference_problem(traj, self.config.world_frame)
         if kind is None:
             try:
                 ref = build_reference(self.system, traj)
             except (ValueError, ArithmeticError) as exc:  # e.g. references.py rejecting the samples
-                self._last_reference_error = str(exc)
-                kind = "reference_invalid"
+                kind, detail = "reference_invalid", str(exc)
         if kind is not None:
-            return False, self._reject(kind)
+            return False, self._reject(kind, detail)
+        padded = pad_reference(ref, reference_bucket(len(ref)))
+        t0 = np.float32(np.asarray(ref.times)[0])
         z3, q0 = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)
-        jax.block_until_ready(self._track(ref, np.float32(0.0), z3, q0, z3, z3))  # compile now
-        self.reference, self.trajectory = ref, traj
+        jax.block_until_ready(self._track(padded, t0, t0, z3, q0, z3, z3))  # compile now (new bucket only)
+        self.reference, self._padded, self._t0, self.trajectory = ref, padded, t0, traj
         self._hold_kind = None
+        self.feasibility = feas = self._check_feasibility()
+        if not feas.feasible:
+            self.counters.infeasible_references += 1
+            return True, self._once("reference_infeasible", (
+                f"u_d leaves the actuator limits (accepted; commands are clipped): {feas.channel} = "
+                f"{feas.value:.4g} at time_from_start {feas.time:.3f} s, {feas.excess:.4g} beyond its "
+                f"{feas.side} limit {feas.limit:.4g}"))
         return True, None
 
+    def _check_feasibility(self):
+        """references.check_feasibility of the current reference (u_d every control period over its span),
+        evaluated on the padded reference in fixed-size chunks: one compile per length bucket."""
+        from .references import Feasibility
+
+        ref, system = self.reference, self.system
+        T = np.asarray(ref.times)
+        start, duration = np.float32(T[0]), float(T[-1] - T[0])
+        times = (start + np.arange(0.0, duration + 1e-6, system.dt, dtype=np.float32)).astype(np.float32)
+        chunks = []
+        for i in range(0, len(times), _FEASIBILITY_CHUNK):
+            part = times[i:i + _FEASIBILITY_CHUNK]
+            full = np.concatenate([part, np.full(_FEASIBILITY_CHUNK - len(part), part[-1], np.float32)])
+            chunks.append(np.asarray(self._actions(self._padded, self._t0, full))[:len(part)])
+        u = np.concatenate(chunks)
+        lo, hi = np.asarray(system.u_lower), np.asarray(system.u_upper)
+        excess = np.maximum(u - hi, lo - u)
+        k, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        value = float(u[k, c])
+        side = "upper" if value - hi[c] >= lo[c] - value else "lower"
+        limit = float(hi[c] if side == "upper" else lo[c])
+        e = float(excess[k, c])
+        return Feasibility(e <= 0.0, e, float(times[k]), system.action_labels[c], value, limit, side)
+
     def check_odometry(self, odom: Odometry) -> str | None:
-        """The reject kind for an odometry sample, or None when it is good."""
+        """The reject kind for an odometry sample, or None when it is good (a time reset is good)."""
+        return self.odometry_problem(odom)[0]
+
+    def odometry_problem(self, odom: Odometry) -> tuple[str | None, str]:
+        """(reject kind, what is wrong) for an odometry sample, or (None, "") when it is good."""
         cfg = self.config
         if cfg.world_frame and odom.frame_id != cfg.world_frame:
-            return "frame_id"
+            return "frame_id", (f"odometry header.frame_id is '{odom.frame_id}', expected '{cfg.world_frame}' "
+                                f"(parameter world_frame)")
         if cfg.body_frame and odom.child_frame_id != cfg.body_frame:
-            return "child_frame_id"
-        arrays = (odom.position, odom.orientation, odom.angular, odom.linear)
-        if not math.isfinite(odom.stamp) or not all(np.all(np.isfinite(a)) for a in arrays):
-            return "non_finite"
-        if abs(float(np.linalg.norm(odom.orientation)) - 1.0) > cfg.quaternion_tolerance:
-            return "quaternion_norm"
-        if odom.stamp <= self._last_stamp:
-            return "out_of_order"
-        return None
+            return "child_frame_id", (f"odometry child_frame_id is '{odom.child_frame_id}', expected "
+                                      f"'{cfg.body_frame}' (parameter body_frame)")
+        if not math.isfinite(odom.stamp):
+            return "non_finite", f"non-finite stamp {odom.stamp}"
+        for name in ("position", "orientation", "angular", "linear"):
+            a = getattr(odom, name)
+            if not np.all(np.isfinite(a)):
+                return "non_finite", f"odometry {name} {np.asarray(a).tolist()} is not finite"
+        norm = float(np.linalg.norm(odom.orientation))
+        if abs(norm - 1.0) > cfg.quaternion_tolerance:
+            return "quaternion_norm", (f"quaternion norm {norm:.6g} is not within {cfg.quaternion_tolerance:g} "
+                                       f"of 1 (parameter quaternion_tolerance)")
+        if odom.stamp <= self._last_stamp and not self._is_time_reset(odom.stamp):
+            return "out_of_order", (f"stamp {odom.stamp:.9f} s is not after the last accepted {self._last_stamp:.9f} s")
+        return None, ""
+
+    def _is_time_reset(self, stamp: float) -> bool:
+        return stamp < self._last_stamp - self.config.time_reset_threshold
 
     def on_odometry(self, odom: Odometry, now: float) -> tuple[Command | None, str | None]:
-        """One control step. Returns (command or None if the sample was rejected, reason to warn once)."""
-        kind = self.check_odometry(odom)
+        """One control step. Returns (command or None if the sample was rejected, kind to warn about).
+
+        The kind is a rejected input's (once per kind), or 'time_reset' (every time) for an accepted
+        stamp more than time_reset_threshold before the last accepted one.
+        """
+        stamp_ns = odom.stamp_ns if odom.stamp_ns is not None else (
+            int(round(odom.stamp * 1e9)) if math.isfinite(odom.stamp) else None)
+        if stamp_ns is not None:
+            self._last_seen_ns = stamp_ns
+        kind, detail = self.odometry_problem(odom)
         if kind is not None:
-            return None, self._reject(kind)
+            return None, self._reject(kind, detail)
+        warn = None
+        if self._is_time_reset(odom.stamp):
+            self.counters.time_resets += 1
+            self._once("time_reset", f"odometry stamp jumped back from {self._last_stamp:.9f} s to {odom.stamp:.9f} "
+                                     f"s (more than {self.config.time_reset_threshold:g} s): treated as a time "
+                                     f"reset, the last stamp is forgotten")
+            warn = "time_reset"
+            self._last_failsafe_ns = None  # failsafe stamps follow the new clock
         self.counters.accepted += 1
         self._last_stamp = odom.stamp
+        self._last_stamp_ns = stamp_ns
+        self._failsafe_seq = 0
         self._last_good_time = now
         if self._first_pose is None:
             self._first_pose = (np.asarray(odom.position), np.asarray(odom.orientation))
@@ -335,7 +507,7 @@ class TrackerCore:
                 np.asarray(odom.angular, np.float32), np.asarray(odom.linear, np.float32))
         mode, hold = self.desired_mode(odom.stamp)
         if hold is None:
-            u, mu, f, ok = self._track(self.reference, np.float32(odom.stamp - self.trajectory.start), *args)
+            u, mu, f, ok = self._track(self._padded, self._t0, np.float32(odom.stamp - self.trajectory.start), *args)
         else:
             u, mu, f, ok = self._law(*args, *hold)
         u = np.asarray(u, np.float64)
@@ -345,7 +517,7 @@ class TrackerCore:
             u, (mu, f) = self.failsafe.copy(), self._failsafe_wrench
         self.mode = mode
         self.counters.commands += 1
-        return Command(odom.stamp, np.clip(u, self.lower, self.upper), mu, f, mode, odom.stamp_ns), None
+        return Command(odom.stamp, np.clip(u, self.lower, self.upper), mu, f, mode, odom.stamp_ns), warn
 
     def desired_mode(self, t: float):
         """(mode, hold point (x_d, u_d) or None when tracking the reference) at odometry time t."""
@@ -372,8 +544,12 @@ class TrackerCore:
             self._hold_kind = (kind, id(self.trajectory))
         return self._hold
 
-    def tick(self, now: float, stamp: float | None = None) -> Command | None:
-        """Periodic check (control rate): the failsafe command while odometry is stale, else None."""
+    def tick(self, now: float, stamp: float | None = None, stamp_ns: int | None = None) -> Command | None:
+        """Periodic check (control rate): the failsafe command while odometry is stale, else None.
+
+        now: the caller's steady clock [s] (staleness); stamp_ns (or stamp [s]): the caller's ROS clock for
+        the command's stamp, default `now`. See failsafe_stamp_ns for the stamp actually used.
+        """
         last = self._last_good_time
         if last is None or now - last <= self.config.stale_timeout:
             return None
@@ -381,8 +557,32 @@ class TrackerCore:
             self.counters.failsafe_count += 1
         self.mode = "failsafe"
         self.counters.failsafe_commands += 1
+        if stamp_ns is None:
+            stamp_ns = int(round((now if stamp is None else stamp) * 1e9))
+        ns = self.failsafe_stamp_ns(int(stamp_ns))
         mu, f = self._failsafe_wrench
-        return Command(now if stamp is None else stamp, self.failsafe.copy(), mu.copy(), f.copy(), "failsafe")
+        return Command(ns * 1e-9, self.failsafe.copy(), mu.copy(), f.copy(), "failsafe", ns)
+
+    def failsafe_stamp_ns(self, clock_ns: int) -> int:
+        """The stamp of the next failsafe command, given the caller's clock: never an odometry stamp it did
+        not answer (README, "Commands carry the odometry stamp they answer").
+
+        The clock, unless it has not advanced by stale_timeout past the last accepted odometry stamp or
+        equals the last received odometry stamp (a frozen/stalled sim clock sits at the stamp of the odometry
+        a lockstep sim waits on): then the last accepted stamp + k ns for the k-th failsafe since it.
+        Strictly increasing across failsafe commands.
+        """
+        self._failsafe_seq += 1
+        base = self._last_stamp_ns
+        stale_ns = self.config.stale_timeout * 1e9
+        if base is None or (clock_ns - base >= stale_ns and clock_ns != self._last_seen_ns):
+            ns = clock_ns
+        else:
+            ns = base + self._failsafe_seq
+        if self._last_failsafe_ns is not None and ns <= self._last_failsafe_ns:
+            ns = self._last_failsafe_ns + 1
+        self._last_failsafe_ns = ns
+        return ns
 
     def within_limits(self, u) -> bool:
         u = np.asarray(u, np.float64)
@@ -400,6 +600,10 @@ class TrackerCore:
             "failsafe_count": c.failsafe_count,
             "failsafe_commands": c.failsafe_commands,
             "non_finite_outputs": c.non_finite_outputs,
+            "reference_infeasible": c.infeasible_references,
+            "reference_limit_excess": "" if self.feasibility is None else f"{self.feasibility.excess:.4g}",
+            "last_reference_error": self._last_reference_error,
+            "time_resets": c.time_resets,
         }
         out.update({f"rejected.{k}": v for k, v in c.rejected.items()})
         return out

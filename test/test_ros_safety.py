@@ -133,7 +133,8 @@ def test_input_safety(graph):
     send(k, position=np.array([np.nan, 0.0, 0.0]))
     send(k + 1, orientation=np.zeros(4))
     nan_stamp, zero_q_stamp = k * dt_ns, (k + 1) * dt_ns
-    send(5, linear=np.array([9.0, 9.0, 9.0]))
+    old = k - 10  # 0.2 s back: out of order (more than 1 s back would be a time reset, accepted)
+    send(old, linear=np.array([9.0, 9.0, 9.0]))
     k += 2
     # bad references: decreasing times, empty -> rejected, the previous one kept
     d = traj.__dict__
@@ -145,7 +146,7 @@ def test_input_safety(graph):
     st, kv = keep_flying(lambda st, kv: int(kv["rejected.reference_empty"]) >= 1
                          and int(kv["rejected.reference_times"]) >= 1)
     assert nan_stamp not in stamps() and zero_q_stamp not in stamps()
-    assert stamps().count(5 * dt_ns) == 1  # answered once, when it was in order
+    assert stamps().count(old * dt_ns) == 1  # answered once, when it was in order
     assert int(kv["rejected.non_finite"]) == 1 and int(kv["rejected.quaternion_norm"]) == 1
     assert int(kv["rejected.out_of_order"]) == 1
     assert int(kv["rejected.reference_times"]) == 1 and int(kv["rejected.reference_empty"]) == 1
@@ -272,3 +273,53 @@ def test_sim_ignores_non_finite_commands_and_times_out(tmp_path):
         assert np.all(np.isfinite(o.position)) and np.all(np.isfinite(o.linear))
     # the held command (0.5 N on x) kept accelerating the 1 kg particle: v_x = 0.5 m/s^2 * t
     assert odoms[-1].linear[0] == pytest.approx(0.5 * 19 * 0.05, rel=1e-4)
+
+
+def test_best_effort_odom_is_in_the_tracker_bag(tmp_path):
+    """odom_best_effort:=true with log_bag: the tracker's recorder subscribes odom best-effort too, so a
+    best-effort odometry publisher reaches the bag (a reliable reader matches no best-effort writer)."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from rclpy.parameter import Parameter
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.ros.bag import read_flight
+    from eqtrack_ros.ros.tracker import TrackerNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    bag = tmp_path / "bag"
+    try:
+        params = [Parameter("system", value="particle"), Parameter("controller", value="pd"),
+                  Parameter("odom_best_effort", value=True), Parameter("log_bag", value=str(bag))]
+        tracker = TrackerNode(context=ctx, parameter_overrides=params)
+        source = rclpy.create_node("best_effort_odom", context=ctx)
+        pub = source.create_publisher(Odometry, "odom", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        for n in (tracker, tracker.recorder, source):
+            ex.add_node(n)
+        end = time.monotonic() + 30
+        while pub.get_subscription_count() < 2 and time.monotonic() < end:  # the tracker and its recorder
+            ex.spin_once(timeout_sec=0.05)
+        assert pub.get_subscription_count() == 2, "the recorder's odom subscription does not match best effort"
+        sent = [k * 50_000_000 for k in range(1, 11)]
+        for ns in sent:
+            pub.publish(convert.odometry_msg(ns, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0], np.zeros(3), np.zeros(3)))
+            end = time.monotonic() + 0.05
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.005)
+        end = time.monotonic() + 2.0
+        while tracker.core.counters.accepted < len(sent) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        for _ in range(20):
+            ex.spin_once(timeout_sec=0.01)
+        tracker.recorder.close()
+        recorded = [o.stamp_ns for o in read_flight(bag).odometry]
+        assert tracker.core.counters.accepted > 0
+        assert recorded and set(recorded) <= set(sent) and len(recorded) >= len(sent) - 2, recorded
+        tracker.recorder.destroy_node()
+        tracker.destroy_node()
+        source.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -50,6 +50,19 @@ CASES = {
     # the system comes from the shipped params file: proves --params-file is read
     "params_file": (["--params-file", "{repo}/config/astrobee.yaml", "variant:=nope"],
                     "unknown variant 'nope' for system 'astrobee'"),
+    # a wrong type (rclpy's InvalidParameterTypeException) and out-of-range values name the parameter
+    "int_for_double": (["system:=particle", "stale_timeout:=1"], "parameter 'stale_timeout' must be a double"),
+    "string_for_bool": (["system:=particle", "odom_best_effort:=maybe"], "parameter 'odom_best_effort' must be a bool"),
+    "quaternion_tolerance": (["system:=particle", "quaternion_tolerance:=1.5"],
+                             "parameter 'quaternion_tolerance' must be finite with 0 < tolerance < 1"),
+    "quaternion_tolerance_nan": (["system:=particle", "quaternion_tolerance:=.nan"],
+                                 "parameter 'quaternion_tolerance' must be finite"),
+    "diagnostics_period": (["system:=particle", "diagnostics_period:=0.0"],
+                           "parameter 'diagnostics_period' must be a finite number of seconds > 0"),
+    # log_bag must be a new directory; one that cannot be created (its parent is a file) is an error too
+    "log_bag_exists": (["system:=particle", "log_bag:={d}"], "parameter 'log_bag': {d} exists already"),
+    "log_bag_uncreatable": (["system:=particle", "controller:=pd", "log_bag:={d}/corrupt.json/bag"],
+                            "parameter 'log_bag': cannot create the bag {d}/corrupt.json/bag"),
 }
 
 
@@ -68,7 +81,7 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
     failures = []
     for name, proc in procs.items():
         out, err = proc.communicate(timeout=240)
-        expect = CASES[name][1]
-        if proc.returncode == 0 or expect not in err or not err.startswith("tracker: error:"):
+        expect = CASES[name][1].format(d=policies)
+        if proc.returncode != 2 or expect not in err or not err.startswith("tracker: error:"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
     assert not failures, "\n".join(failures)

@@ -300,3 +300,133 @@ def test_metrics_on_known_errors():
     assert out["rms"]["position_cm"] == pytest.approx(np.sqrt((200 * 30.0**2 + 200 * 4.0**2) / 400), rel=1e-5)
     assert out["rms"]["velocity_cm_s"] == pytest.approx(10 * np.sqrt(3), rel=1e-5)
     json.dumps(out)
+
+
+# --- review fixes: failsafe stamps, time resets, reference buckets, feasibility, diagnostics -------
+
+
+def test_failsafe_never_carries_an_unanswered_odometry_stamp(setup, fresh):
+    """A frozen ROS clock (a paused sim: /clock = the pending odometry stamp) never stamps a failsafe with an
+    odometry stamp: last accepted + k ns instead; an advancing clock is used as it is."""
+    system, _, traj = setup
+    core = fresh
+    last = 1_000_000_000
+    core.on_odometry(odom_at(traj, 0, last * 1e-9, stamp_ns=last), now=10.0)
+    pending = last + 20_000_000  # the sim's next odometry, never received; /clock sits there
+    stamps = [core.tick(10.21 + 0.02 * j, stamp_ns=pending).stamp_ns for j in range(3)]
+    assert stamps == [last + 1, last + 2, last + 3]
+    # the clock is past last + stale_timeout (0.2 s) but sits at an odometry message that was received and
+    # rejected (a lockstep sim waits for its answer): not that stamp either
+    rejected = last + 300_000_000
+    assert core.on_odometry(odom_at(traj, 0, rejected * 1e-9, stamp_ns=rejected, frame_id="map"), 10.3)[0] is None
+    assert core.tick(10.32, stamp_ns=rejected).stamp_ns == last + 4
+    clock = last + 320_000_000  # an advancing clock, past last + stale_timeout: used as it is
+    assert core.tick(10.34, stamp_ns=clock).stamp_ns == clock
+    assert core.tick(10.36, stamp_ns=clock).stamp_ns == clock + 1  # strictly increasing
+    # fresh odometry: answered with its own stamp, the next failsafe episode starts from it
+    back, _ = core.on_odometry(odom_at(traj, 0, 2.0, stamp_ns=2_000_000_000), now=10.5)
+    assert back.stamp_ns == 2_000_000_000
+    assert core.tick(10.75, stamp_ns=2_000_000_000).stamp_ns == 2_000_000_001
+    assert core.tick(10.8).stamp_ns == int(round(10.8 * 1e9))  # default clock: `now` (steady), far ahead
+
+
+def test_large_backwards_stamp_is_a_time_reset(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    assert core.on_odometry(odom_at(traj, 0, 1e6), 0.0)[1] is None  # one far-future stamp
+    cmd, warn = core.on_odometry(odom_at(traj, 0, 1.0), 0.01)  # the real stream: a time reset, accepted
+    assert cmd is not None and cmd.stamp == 1.0 and warn == "time_reset"
+    assert core.counters.time_resets == 1 and "jumped back" in core.detail("time_reset")
+    assert core.on_odometry(odom_at(traj, 0, 1.02), 0.02)[1] is None
+    cmd, warn = core.on_odometry(odom_at(traj, 0, 0.5), 0.03)  # less than 1 s back: out of order
+    assert cmd is None and warn == "out_of_order" and core.counters.time_resets == 1
+    cmd, warn = core.on_odometry(odom_at(traj, 0, 0.0), 0.04)  # a restart at 0 after 1.02 s: a reset
+    assert cmd is not None and warn == "time_reset" and core.status()["time_resets"] == 2
+
+
+def test_reference_length_buckets_compile_once_and_sample_identically(setup, fresh):
+    system, core, traj = setup
+    core = fresh
+    assert [runtime.reference_bucket(n) for n in (1, 2, 16, 17, 151, 256, 257)] == [16, 16, 16, 32, 256, 256, 512]
+    d = traj.__dict__
+    cut = lambda n: runtime.ReferenceTrajectory(**{k: (v[:n] if isinstance(v, np.ndarray) else v)  # noqa: E731
+                                                   for k, v in d.items()})
+    a, b = cut(70), cut(120)  # both pad to 128 points
+    n0, f0 = core.compile_count(), core.feasibility_compile_count()
+    assert core.set_reference(a)[0]
+    n1 = core.compile_count()
+    assert n1 <= n0 + 1 and core.feasibility_compile_count() <= f0 + 1
+    assert core.set_reference(b)[0]
+    assert core.compile_count() == n1 and core.feasibility_compile_count() <= f0 + 1  # same bucket: no compile
+    # the padded reference samples bit-identically to the unpadded one inside [t0, t_end]
+    ref, padded = core.reference, core._padded
+    assert len(padded) == 128 and len(ref) == 120
+    T = np.asarray(ref.times)
+    taus = np.concatenate([T, 0.5 * (T[1:] + T[:-1]), [T[-1], T[0]]]).astype(np.float32)
+    sample = jax.jit(lambda r, t: r.sample(t))
+    for tau in taus[::7]:
+        want = jax.tree_util.tree_leaves(sample(ref, tau))
+        got = jax.tree_util.tree_leaves(sample(padded, jnp.maximum(tau, core._t0)))
+        assert all(np.array_equal(w, g) for w, g in zip(want, got)), tau
+    # and the commands: the control step on the padded reference vs the same step on the unpadded one
+    for i in (0, 3, 60, 119):
+        t = float(b.times[i])
+        cmd, _ = core.on_odometry(odom_at(traj, i, t, position=traj.positions[i] + 0.05), t)
+        assert cmd.mode == "tracking"
+        args = [np.asarray(x, np.float32) for x in (traj.positions[i] + 0.05, traj.orientations[i],
+                                                    traj.angular[i], traj.linear[i])]
+        u, mu, f, _ = core._track(ref, core._t0, np.float32(t - b.start), *args)  # compiles (test only)
+        np.testing.assert_array_equal(cmd.u, np.clip(np.asarray(u, np.float64), core.lower, core.upper))
+        np.testing.assert_array_equal(cmd.force, np.asarray(f, np.float64))
+
+
+def test_infeasible_reference_is_accepted_counted_and_described(setup, fresh):
+    from eqtrack_ros.references import check_feasibility
+
+    system, _, traj = setup
+    core = fresh
+    assert core.set_reference(traj) == (True, None) and core.feasibility.feasible
+    assert core.status()["reference_infeasible"] == 0
+    fast = runtime.ReferenceTrajectory(**{**traj.__dict__, "linear_acc": traj.linear_acc * 200.0 + 50.0})
+    ok, warn = core.set_reference(fast)
+    assert ok and warn == "reference_infeasible" and core.trajectory is fast
+    feas = core.feasibility
+    assert not feas.feasible and feas.excess > 0
+    text = core.detail("reference_infeasible")
+    assert feas.channel in text and "beyond" in text and "time_from_start" in text
+    ref = check_feasibility(core.reference)  # the library's check on the unpadded reference agrees
+    assert ref.channel == feas.channel and ref.time == pytest.approx(feas.time, abs=1e-4)
+    assert ref.excess == pytest.approx(feas.excess, rel=1e-5, abs=1e-6)
+    assert core.set_reference(fast) == (True, None)  # warned once, counted twice
+    assert core.status()["reference_infeasible"] == 2 and core.status()["reference_limit_excess"] != ""
+
+
+def test_rejections_say_what_was_wrong(setup, fresh):
+    system, _, traj = setup
+    core = fresh
+    cmd, kind = core.on_odometry(odom_at(traj, 0, 1.0, frame_id="odom"), 0.0)
+    assert kind == "frame_id" and "'odom'" in core.detail(kind) and "'world'" in core.detail(kind)
+    cmd, kind = core.on_odometry(odom_at(traj, 0, 1.0, child_frame_id="base_footprint"), 0.0)
+    assert "'base_footprint'" in core.detail(kind) and "'base_link'" in core.detail(kind)
+    assert core.status()["last_reference_error"] == ""
+    ok, kind = core.set_reference(runtime.ReferenceTrajectory(**{**traj.__dict__, "frame_id": "map"}))
+    assert not ok and "'map'" in core.status()["last_reference_error"]
+    bad = traj.times.copy()
+    bad[7] = bad[6]
+    ok, kind = core.set_reference(runtime.ReferenceTrajectory(**{**traj.__dict__, "times": bad}))
+    assert kind == "reference_times" and "point 7" in core.status()["last_reference_error"]
+    core.reset()
+    assert core.status()["last_reference_error"] == "" and core.detail("frame_id") == ""
+
+
+def test_diagnostics_warn_on_non_finite_outputs():
+    from eqtrack_ros.ros.tracker import diagnostic_summary
+
+    system = make_system("particle")
+    core = TrackerCore(system, make_controller(system, "pd"))
+    assert diagnostic_summary(core.status()) == ("OK", "waiting")
+    core.counters.non_finite_outputs = 3
+    level, message = diagnostic_summary(core.status())
+    assert level == "WARN" and "3 non-finite controller outputs replaced by the failsafe" in message
+    core.mode = "failsafe"
+    assert diagnostic_summary(core.status())[0] == "ERROR"

@@ -95,8 +95,13 @@ def get_message(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-def Recorder(path, topics, node_name: str = "recorder", **node_kwargs):
-    """A node recording `topics` [(name, msgtype)] into a new bag at `path` (call .close() at the end)."""
+def Recorder(path, topics, node_name: str = "recorder", best_effort=(), **node_kwargs):
+    """A node recording `topics` [(name, msgtype)] into a new bag at `path` (call .close() at the end).
+
+    Topics named in `best_effort` are subscribed best-effort (matching best-effort and reliable writers
+    alike; the tracker passes `odom` under odom_best_effort), the others reliable. The bag's metadata offers
+    every topic as reliable, so a replay matches reliable and best-effort readers. `path` must not exist.
+    """
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -108,7 +113,8 @@ def Recorder(path, topics, node_name: str = "recorder", **node_kwargs):
             for name, msgtype in topics:
                 latched = name in LATCHED_TOPICS
                 # deep reader queues: callbacks of a node sharing the executor (the tracker) may be busy
-                qos = QoSProfile(depth=10 if latched else 1000, reliability=ReliabilityPolicy.RELIABLE,
+                reliability = ReliabilityPolicy.BEST_EFFORT if name in best_effort else ReliabilityPolicy.RELIABLE
+                qos = QoSProfile(depth=10 if latched else 1000, reliability=reliability,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
                 resolved = self.resolve_topic_name(name)
                 self.writer.add_topic(resolved, msgtype, latched)

@@ -3,14 +3,17 @@
     tracker --ros-args -p system:=quadrotor            # shipped full-reduction policy
     tracker --ros-args --params-file config/quadrotor.yaml
 Topics (relative, so a namespace runs several vehicles): sub `odom`, `reference` (transient local);
-pub `cmd_wrench`, `cmd_rotor_thrusts` (quadrotor), `diagnostics`. Bad configuration exits with code 2
-and a message; every published command has passed TrackerCore's finite/limit checks.
+pub `cmd_wrench`, `cmd_rotor_thrusts` (quadrotor), `diagnostics`. Bad configuration (a missing or
+wrongly-typed parameter, a value out of range, an existing `log_bag`, a bad policy) exits with code 2 and
+`tracker: error: <what>`; every published command has passed TrackerCore's finite/limit checks.
 """
 
 from __future__ import annotations
 
+import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -37,29 +40,68 @@ PARAMETERS = (
     ("policy", "", _S, "policy file (.json/.npz); empty = the shipped policies/<system>/<variant>.json"),
     ("controller", "policy", _S, "'policy' or an analytic baseline (particle: pd; astrobee/quadrotor: geometric)"),
     ("stale_timeout", 0.5, _D, "s (steady clock) without good odometry before the failsafe command"),
-    ("log_bag", "", _S, "directory for an MCAP bag of this tracker's topics; empty = no bag"),
+    ("log_bag", "", _S, "new directory (must not exist) for an MCAP bag of this tracker's topics; empty = no bag"),
     ("world_frame", "world", _S, "expected odom header.frame_id / reference frame; empty = any"),
     ("body_frame", "base_link", _S, "expected odom child_frame_id, and the frame of cmd_wrench; empty = any"),
-    ("quaternion_tolerance", 0.05, _D, "reject odometry whose | |q| - 1 | exceeds this"),
+    ("quaternion_tolerance", 0.05, _D, "reject odometry whose | |q| - 1 | exceeds this (0 < tol < 1)"),
     ("diagnostics_period", 0.5, _D, "s between diagnostics messages (steady clock)"),
     ("odom_best_effort", False, _B, "subscribe to odom with best-effort QoS (e.g. a sensor-data publisher)"),
 )
+
+
+_TYPE_NAMES = {_S: "a string", _D: "a double (write 1.0, not 1)", _B: "a bool (true or false)"}
 
 
 class StartupError(RuntimeError):
     """Bad configuration: the node prints the message and exits non-zero."""
 
 
+def check_parameters(p: dict):
+    """StartupError naming the first parameter whose value cannot work (types are checked on declaration)."""
+    if not p["system"]:
+        raise StartupError("parameter 'system' is required (particle, astrobee or quadrotor)")
+    if not p["stale_timeout"] > 0:
+        raise StartupError(f"parameter 'stale_timeout' must be > 0, got {p['stale_timeout']}")
+    tol = p["quaternion_tolerance"]
+    if not (math.isfinite(tol) and 0.0 < tol < 1.0):
+        raise StartupError(f"parameter 'quaternion_tolerance' must be finite with 0 < tolerance < 1, got {tol}")
+    period = p["diagnostics_period"]
+    if not (math.isfinite(period) and period > 0):
+        raise StartupError(f"parameter 'diagnostics_period' must be a finite number of seconds > 0, got {period}")
+    if p["log_bag"] and Path(p["log_bag"]).exists():
+        raise StartupError(f"parameter 'log_bag': {p['log_bag']} exists already; the tracker writes a new bag and "
+                           f"never overwrites one (remove it or choose a new directory)")
+
+
+def diagnostic_summary(status: dict) -> tuple[str, str]:
+    """(level 'OK' / 'WARN' / 'ERROR', message) of the tracker's diagnostics for TrackerCore.status()."""
+    failsafe = status["mode"] == "failsafe"
+    rejected = sum(int(v) for k, v in status.items() if k.startswith("rejected."))
+    notes = []
+    if int(status.get("non_finite_outputs", 0)):
+        notes.append(f"{status['non_finite_outputs']} non-finite controller outputs replaced by the failsafe")
+    if rejected:
+        notes.append(f"{rejected} inputs rejected")
+    if int(status.get("reference_infeasible", 0)):
+        notes.append(f"{status['reference_infeasible']} references beyond the actuator limits (clipped)")
+    if int(status.get("time_resets", 0)):
+        notes.append(f"{status['time_resets']} odometry time resets")
+    level = "ERROR" if failsafe else ("WARN" if notes else "OK")
+    return level, "; ".join(["failsafe: odometry stale" if failsafe else status["mode"]] + notes)
+
+
 class TrackerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("tracker", **kwargs)
+        from rclpy.exceptions import ParameterException
+
         for name, default, ptype, text in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+            except ParameterException as exc:  # e.g. -p stale_timeout:=1 (an integer for a double)
+                raise StartupError(f"parameter '{name}' must be {_TYPE_NAMES[ptype]}: {exc}") from None
         p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
-        if not p["system"]:
-            raise StartupError("parameter 'system' is required (particle, astrobee or quadrotor)")
-        if not p["stale_timeout"] > 0:
-            raise StartupError(f"parameter 'stale_timeout' must be > 0, got {p['stale_timeout']}")
+        check_parameters(p)
 
         from ..config import ConfigError
         from ..runtime import RuntimeConfig, TrackerCore, make_tracker_controller, policy_path
@@ -83,8 +125,12 @@ class TrackerNode(Node):
         if p["log_bag"]:
             from .bag import Recorder, default_topics
 
-            self.recorder = Recorder(p["log_bag"], default_topics(system.name), node_name="tracker_recorder",
-                                     namespace=self.get_namespace())
+            try:  # odom with the tracker's own QoS: a reliable reader matches no best-effort writer
+                self.recorder = Recorder(p["log_bag"], default_topics(system.name), node_name="tracker_recorder",
+                                         best_effort=("odom",) if p["odom_best_effort"] else (),
+                                         namespace=self.get_namespace(), context=self.context)
+            except Exception as exc:  # rosbags' WriterError (exists already), OSError (permissions, ...)
+                raise StartupError(f"parameter 'log_bag': cannot create the bag {p['log_bag']}: {exc}") from None
         # reference first, odom last: a sim that waits for our odom subscription also finds the reference here
         self.sub_ref = self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
         self.pub_wrench = self.create_publisher(WrenchStamped, "cmd_wrench", RELIABLE)
@@ -101,8 +147,16 @@ class TrackerNode(Node):
         return self.steady.now().nanoseconds * 1e-9
 
     def _warn(self, kind):
-        if kind:
-            self.get_logger().warning(f"rejected input: {kind} (warned once; counted in diagnostics)")
+        if not kind:
+            return
+        detail = self.core.detail(kind)
+        detail = f": {detail}" if detail else ""
+        if kind == "time_reset":  # every time (throttled): the stream restarted
+            self.get_logger().warning(f"odometry time reset{detail} (counted in diagnostics)", throttle_duration_sec=1.0)
+        elif kind == "reference_infeasible":
+            self.get_logger().warning(f"reference accepted but infeasible{detail} (warned once; counted in diagnostics)")
+        else:
+            self.get_logger().warning(f"rejected input: {kind}{detail} (warned once; counted in diagnostics)")
 
     def on_reference(self, msg):
         ok, kind = self.core.set_reference(convert.reference_from_msg(msg))
@@ -121,10 +175,10 @@ class TrackerNode(Node):
                 del self.latency_ms[:2500]
 
     def on_tick(self):
-        cmd = self.core.tick(self._now(), stamp=None)
+        # stamped with the node clock (sim time under use_sim_time), unless that clock stands still at the last
+        # odometry (a paused sim): then never an odometry stamp (TrackerCore.failsafe_stamp_ns)
+        cmd = self.core.tick(self._now(), stamp_ns=self.get_clock().now().nanoseconds)
         if cmd is not None:
-            ns = self.get_clock().now().nanoseconds
-            cmd = type(cmd)(ns * 1e-9, cmd.u, cmd.torque, cmd.force, cmd.mode, ns)
             if self.core.counters.failsafe_commands == 1 or cmd.mode != getattr(self, "_last_mode", None):
                 self.get_logger().warning("odometry stale: publishing the failsafe command")
             self.publish(cmd)
@@ -146,15 +200,13 @@ class TrackerNode(Node):
         status.update({"latency_ms.p50": f"{np.percentile(lat, 50):.3f}",
                        "latency_ms.p99": f"{np.percentile(lat, 99):.3f}",
                        "latency_ms.max": f"{lat.max():.3f}"})
-        failsafe = status["mode"] == "failsafe"
-        rejected = sum(v for k, v in status.items() if k.startswith("rejected."))
+        level, message = diagnostic_summary(status)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(
-            level=DiagnosticStatus.ERROR if failsafe else (DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK),
+            level=getattr(DiagnosticStatus, level),
             name=f"{self.get_name()}: eqtrack tracker",
-            message=("failsafe: odometry stale" if failsafe else status["mode"])
-            + (f"; {rejected} inputs rejected" if rejected else ""),
+            message=message,
             hardware_id=self.system.name,
             values=[KeyValue(key=k, value=str(v)) for k, v in status.items()])]
         self.pub_diag.publish(msg)
