@@ -3,7 +3,7 @@
 # per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
 #   make policies            # or: bash scripts/make_policies.sh
 # Override with SEEDS=... (or PARTICLE_SEEDS=... etc.), PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
-# Ships policies/<system>/<variant>.{npz,json} (seed 0's policy: the tracker default) and
+# Ships policies/<system>/<variant>.{npz,json} (the best seed over all runs, by final training return: the tracker default) and
 # every seed as policies/<system>/<variant>/seed_<k>.{npz,json} (eqtrack evaluate/report: mean ± std).
 # Training runs land in $RUNS/<system>/<variant>/ (checkpoints, per-seed policies); finished runs
 # with identical settings are reused (--skip-done), interrupted ones can be continued with
@@ -19,7 +19,7 @@ SEEDS=${SEEDS:-5}
 # Seeds per system, one seed per process (--first-seed k) for every system, so that a seed's policy does
 # not depend on how many seeds trained beside it and two processes can share the two cores. (Vmapped seeds
 # used to deadlock XLA:CPU in the batched orthogonal init — fixed in ppo.SeedRunner, 2026-12-16.)
-# The shipped default policy is seed 0's.
+# scripts/merge_seed_runs.py ships the best seed's policy as the default.
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}

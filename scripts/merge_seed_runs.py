@@ -3,9 +3,11 @@ processes (Astrobee: one seed per process, see make_policies.sh) into the shippe
 
     python scripts/merge_seed_runs.py OUT_DIR RUN_DIR [RUN_DIR ...]
 
-Writes OUT_DIR/summary.json (per-seed lists concatenated in seed order; train_seconds summed),
-OUT_DIR/<variant>_curves.csv (every seed's rows) and OUT_DIR/fig1_<system>.png (mean ± std over all
-seeds). The runs must agree on system, threshold, variants and env steps per seed, and their seeds must
+Writes OUT_DIR/summary.json (per-seed lists concatenated in seed order; train_seconds summed; per
+variant the best seed), OUT_DIR/<variant>_curves.csv (every seed's rows), OUT_DIR/fig1_<system>.png
+(mean ± std over all seeds) and, where the runs hold policies, OUT_DIR/<variant>.npz/.json = the policy of
+the best seed over all runs — by the rule `eqtrack train` uses within a run: the highest final (smoothed)
+mean training return. The runs must agree on system, threshold, variants and env steps per seed, and their seeds must
 not overlap; anything else is an error naming the run.
 """
 
@@ -13,6 +15,8 @@ from __future__ import annotations
 
 import csv
 import json
+import math
+import shutil
 import sys
 from pathlib import Path
 
@@ -52,14 +56,26 @@ def merge(out: Path, runs: list[Path]) -> dict:
             t = s["variants"][v]
             for i, k in enumerate(s["seeds"]):
                 per_seed[k] = (t["steps_to_threshold"][i], t["final_mean_episode_return"][i])
+        finals = [per_seed[k][1] for k in order]
+        ranked = [f if f is not None and math.isfinite(f) else -math.inf for f in finals]
         merged["variants"][v] = {
             "steps_to_threshold": [per_seed[k][0] for k in order],
-            "final_mean_episode_return": [per_seed[k][1] for k in order],
+            "final_mean_episode_return": finals,
+            "best_seed": order[max(range(len(order)), key=lambda i: ranked[i])],
             "train_seconds": round(sum(s["variants"][v]["train_seconds"] for _, s in sums), 1),
             "env_steps_per_seed": first["variants"][v]["env_steps_per_seed"],
         }
     out.mkdir(parents=True, exist_ok=True)
     system = first["system"]
+    for v, t in merged["variants"].items():  # the best seed's policy becomes the shipped default
+        k = t["best_seed"]
+        src = seen[k] / v / "policy"  # the run's best, with its MDP check; else that seed's own file
+        if not (src.with_suffix(".json").is_file()
+                and json.loads(src.with_suffix(".json").read_text()).get("training", {}).get("seed") == k):
+            src = seen[k] / v / f"seed_{k}"
+        if src.with_suffix(".json").is_file() and src.with_suffix(".npz").is_file():
+            for ext in (".npz", ".json"):
+                shutil.copyfile(src.with_suffix(ext), out / f"{v}{ext}")
     curves = {}
     for v in first["variants"]:
         rows, fields = [], None

@@ -54,3 +54,20 @@ def test_refuses_inconsistent_runs(tmp_path, bad, words):
     proc = _merge(tmp_path / "out", a, b)
     assert proc.returncode != 0 and words in proc.stderr, proc.stderr
     assert not (tmp_path / "out" / "summary.json").exists()
+
+
+def test_ships_the_best_seed_over_all_runs(tmp_path):
+    """The default <variant>.npz/.json is the policy of the seed with the highest final training return,
+    whichever run holds it (the rule eqtrack train applies within one run)."""
+    a, b = _run(tmp_path / "s0", 0), _run(tmp_path / "s1", 1)  # final returns 50 and 51: seed 1 is best
+    for d, k in ((a, 0), (b, 1)):
+        for v in ("se3", "baseline"):
+            for stem in ("policy", f"seed_{k}"):
+                (d / v / f"{stem}.json").write_text(json.dumps({"training": {"seed": k}, "from": stem}))
+                (d / v / f"{stem}.npz").write_bytes(b"weights of seed %d" % k)
+    proc = _merge(tmp_path / "out", a, b)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["variants"]["se3"]["best_seed"] == 1
+    assert json.loads((tmp_path / "out" / "se3.json").read_text()) == {"training": {"seed": 1}, "from": "policy"}
+    assert (tmp_path / "out" / "se3.npz").read_bytes() == b"weights of seed 1"
