@@ -21,3 +21,5 @@
     # reference
     seed: 0
     duration: 30.0
+    start_time: 0.0             # s on the odometry clock: the bundled sim's clock starts at 0. For a real
+                                # robot leave it out (default: the reference node's clock now + start_delay)

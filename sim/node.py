@@ -10,11 +10,18 @@ Before the first step it waits (if `wait_for_reference`) for the reference, whos
 default initial pose, for `min_subscribers` / `min_clock_subscribers` DDS-matched readers of `odom` and
 `/clock`, for a publisher of the command topic and (if `wait_for_tracker`) for the tracker's diagnostics to
 report the reference and `min_command_subscribers` matched readers of its commands.
+A reference whose first point is not finite or not a unit quaternion (|‖q‖ − 1| > 0.05) is ignored with a
+warning (the quaternion is normalised otherwise). Commands that are not finite, or rotor arrays of the wrong
+size, are ignored (the last good command is held), warned once per kind and topic and counted in the stats
+file's `ignored_commands`. Parameters are checked at start-up: a bad value exits with `sim: error: parameter
+'NAME' ...` and code 2.
 """
 
 from __future__ import annotations
 
+import collections
 import json
+import math
 import sys
 import time
 
@@ -38,6 +45,8 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability
 _S, _D, _B, _I = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_BOOL,
                   ParameterType.PARAMETER_INTEGER)
 _DA = ParameterType.PARAMETER_DOUBLE_ARRAY
+_TYPE_NAMES = {_S: "a string", _D: "a double (write 1.0, not 1)", _B: "a bool (true or false)", _I: "an integer",
+               _DA: "an array of doubles (write [1.0, 2.0, 3.0], not [1, 2, 3])"}
 PARAMETERS = (
     ("system", "", _S, "robot: particle, astrobee or quadrotor (required)"),
     ("lockstep", True, _B, "wait for the command answering each odometry stamp before stepping"),
@@ -69,14 +78,57 @@ PARAMETERS = (
     ("body_frame", "base_link", _S, "odom child_frame_id"),
     ("stats_file", "", _S, "write a JSON summary (steps, wall time, latency) here at exit"),
 )
+QUATERNION_TOLERANCE = 0.05  # the reference's first orientation: | |q| - 1 | at most this (the tracker's default)
+LATENCY_SAMPLES = 100_000  # latency percentiles are over the last this many samples (memory stays bounded)
+_STDS = ("noise_position_std", "noise_velocity_std", "noise_attitude_std", "noise_angular_std", "disturbance_std")
+
+
+def check_parameters(p: dict):
+    """ValueError naming the first parameter whose value the sim cannot fly with (main: exit code 2)."""
+    def fail(name, why):
+        value = p[name]
+        value = list(value) if not isinstance(value, (str, int, float, bool)) else value
+        raise ValueError(f"parameter '{name}' {why}, got {value!r}")
+
+    finite = lambda values: all(math.isfinite(v) for v in values)  # noqa: E731
+    if not p["system"]:
+        raise ValueError("parameter 'system' is required (particle, astrobee or quadrotor)")
+    if len(p["initial_position"]) not in (1, 3):
+        fail("initial_position", "must have 3 values (x, y, z), or 1 for the reference's first point")
+    for name in ("initial_offset", "disturbance_force"):
+        if len(p[name]) != 3:
+            fail(name, "must have 3 values (x, y, z)")
+    for name in ("initial_position", "initial_offset", "disturbance_force"):
+        if not finite(p[name]):
+            fail(name, "must be finite")
+    if not p["lockstep_timeout"] > 0:
+        fail("lockstep_timeout", "must be > 0")
+    if not p["substep_factor"] >= 1:
+        fail("substep_factor", "must be >= 1")
+    for name in _STDS:
+        if not (math.isfinite(p[name]) and p[name] >= 0):
+            fail(name, "must be finite and >= 0")
+    if not (math.isfinite(p["real_time_factor"]) and p["real_time_factor"] >= 0):
+        fail("real_time_factor", "must be finite and >= 0")
+    for name in ("duration", "start_delay", "min_subscribers", "min_clock_subscribers", "min_command_subscribers"):
+        if not p[name] >= 0:
+            fail(name, "must be >= 0")
+    if not p["lockstep"] and not p["real_time_factor"] > 0:
+        fail("real_time_factor", "must be > 0 without lockstep")
 
 
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__("sim", **kwargs)
+        from rclpy.exceptions import ParameterException
+
         for name, default, ptype, text in PARAMETERS:
-            self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+            try:
+                self.declare_parameter(name, default, ParameterDescriptor(type=ptype, description=text))
+            except ParameterException as exc:  # e.g. -p initial_offset:=[1,2,3] (integers for doubles)
+                raise ValueError(f"parameter '{name}' must be {_TYPE_NAMES[ptype]}: {exc}") from None
         self.p = p = {name: self.get_parameter(name).value for name, *_ in PARAMETERS}
+        check_parameters(p)  # ValueError -> main prints it, exit 2
         from eqtrack_ros.systems import make_system
 
         self.system = make_system(p["system"])  # ConfigError -> main prints it
@@ -86,7 +138,9 @@ class SimNode(Node):
         self.k = 0
         self.pending = None  # stamp ns awaiting its command (lockstep)
         self.published_at = {}  # stamp ns -> wall time of publication
-        self.latency_ms: list[float] = []
+        self.latency_ms = collections.deque(maxlen=LATENCY_SAMPLES)  # the last LATENCY_SAMPLES samples
+        self.latency_count = 0  # all samples
+        self.ignored = collections.Counter()  # "<topic>.<kind>" -> commands ignored
         self.timeouts = 0
         self.started_wall = self.ready_since = None
         self.reference_pose = None
@@ -109,12 +163,7 @@ class SimNode(Node):
             self.cmd_topic = "cmd_rotor_thrusts"
             self.create_subscription(Float64MultiArray, "cmd_rotor_thrusts", self.on_rotors, RELIABLE)
         rtf = p["real_time_factor"]
-        if p["lockstep"]:
-            period = 0.01
-        else:
-            if not rtf > 0:
-                raise ValueError("real_time_factor must be > 0 without lockstep")
-            period = self.system.dt / rtf
+        period = 0.01 if p["lockstep"] else self.system.dt / rtf  # rtf > 0 without lockstep: checked
         self.create_timer(period, self.on_timer, clock=self.steady)
 
     # -- helpers -----------------------------------------------------------------------------------
@@ -197,15 +246,19 @@ class SimNode(Node):
         self.get_logger().info(f"done: {self.k} steps, {self.k * self.system.dt:.2f} s sim in {self.wall_s:.2f} s")
 
     def stats(self) -> dict:
-        lat = np.asarray(self.latency_ms) if self.latency_ms else np.full(1, np.nan)
+        """The stats file's content; JSON-safe: null (never NaN) where there is no sample."""
+        lat = np.asarray(self.latency_ms, np.float64)
+        pick = (lambda f: float(f(lat))) if lat.size else (lambda f: None)  # noqa: E731
         sim_s = self.k * self.system.dt
         wall = getattr(self, "wall_s", (self._wall() - self.started_wall) if self.started_wall else 0.0)
         return {"steps": self.k, "sim_s": sim_s, "wall_s": wall,
                 "real_time_factor": sim_s / wall if wall > 0 else None,
                 "lockstep_timeouts": self.timeouts,
-                "ignored_commands": self.plant.ignored if self.plant else 0,
-                "latency_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
-                               "max": float(np.max(lat)), "count": len(self.latency_ms)}}
+                "ignored_commands": sum(self.ignored.values()) + (self.plant.ignored if self.plant else 0),
+                "ignored_by_kind": dict(self.ignored),
+                # percentiles over the last LATENCY_SAMPLES samples; count = all samples
+                "latency_ms": {"p50": pick(lambda a: np.percentile(a, 50)), "p99": pick(lambda a: np.percentile(a, 99)),
+                               "max": pick(np.max), "count": self.latency_count}}
 
     # -- callbacks ---------------------------------------------------------------------------------
     def on_diagnostics(self, msg):
@@ -217,15 +270,45 @@ class SimNode(Node):
                 self.tracker_command_subscribers = int(values["command_subscribers"])
 
     def on_reference(self, msg):
-        if msg.points and msg.points[0].transforms:
-            tf = msg.points[0].transforms[0]
-            self.reference_pose = (np.array([tf.translation.x, tf.translation.y, tf.translation.z]),
-                                   np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w]))
+        """Before the first step: the reference's first point is the default initial pose (validated)."""
+        if self.plant is not None:
+            return
+        if not (msg.points and msg.points[0].transforms):
+            self._warn_once("reference_empty", "ignored a reference without points; waiting for another")
+            return
+        tf = msg.points[0].transforms[0]
+        pos = np.array([tf.translation.x, tf.translation.y, tf.translation.z])
+        quat = np.array([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w])
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+            self._warn_once("reference_non_finite", "ignored a reference whose first point is not finite; "
+                            "waiting for another")
+            return
+        norm = float(np.linalg.norm(quat))
+        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            self._warn_once("reference_quaternion", f"ignored a reference whose first orientation has norm "
+                            f"{norm:.3g} (not a unit quaternion); waiting for another")
+            return
+        self.reference_pose = (pos, quat / norm)
 
     def _latency(self, stamp):
+        """One sample: odometry `stamp` published -> the first good command answering it received (wall)."""
         t = self.published_at.pop(stamp, None)
         if t is not None:
             self.latency_ms.append((self._wall() - t) * 1e3)
+            self.latency_count += 1
+
+    def _reject(self, topic, kind, text):
+        self.ignored[f"{topic}.{kind}"] += 1
+        self._warn_once((topic, kind), f"ignored {text} on {topic}; holding the last good one")
+
+    def _valid(self, u, topic) -> bool:
+        """u can be a command (finite, action_dim values); else counted, warned once per kind and topic."""
+        kind = self.plant.rejection(u)
+        if kind == "wrong_size":
+            self._reject(topic, kind, f"a command with {np.size(u)} values (expected {self.system.action_dim})")
+        elif kind is not None:
+            self._reject(topic, kind, "a non-finite command")
+        return kind is None
 
     def on_wrench(self, msg):
         from eqtrack_ros.ros import convert
@@ -235,12 +318,19 @@ class SimNode(Node):
             return
         stamp, torque, force = convert.wrench_from_msg(msg)
         if self.system.name == "quadrotor":
-            if stamp == self.pending:
+            # the rotor thrusts are the command; this wrench, sent with them, carries the stamp they answer
+            if not (np.all(np.isfinite(torque)) and np.all(np.isfinite(force))):
+                self._reject("cmd_wrench", "non_finite", "a non-finite command")
+            elif not self.p["lockstep"]:
+                self._latency(stamp)  # realtime: the thrusts are applied as they arrive (on_rotors)
+            elif stamp == self.pending:
                 self.wrench_answer = (stamp, torque, force)
                 self._try_quadrotor()
             return
-        self._latency(stamp)
         u = wrench_command(self.system, torque, force)
+        if not self._valid(u, "cmd_wrench"):
+            return
+        self._latency(stamp)
         if not self.p["lockstep"]:
             self._apply(u)
         elif stamp == self.pending:
@@ -251,6 +341,8 @@ class SimNode(Node):
         if self.plant is None or self.done:
             return
         u = np.asarray(msg.data, np.float64)
+        if not self._valid(u, "cmd_rotor_thrusts"):
+            return
         if not self.p["lockstep"]:
             self._apply(u)
             return
@@ -266,7 +358,7 @@ class SimNode(Node):
         mixer = np.asarray(self.system.mixer, np.float64)
         target = np.concatenate([[force[2]], torque])
         for i, u in enumerate(self.rotor_buffer):
-            if u.shape == (4,) and np.all(np.isfinite(u)) and np.allclose(mixer @ u, target, atol=1e-4, rtol=1e-4):
+            if np.allclose(mixer @ u, target, atol=1e-4, rtol=1e-4):  # buffered thrusts are valid (on_rotors)
                 del self.rotor_buffer[: i + 1]
                 self._latency(stamp)
                 if self._apply(u):
@@ -274,10 +366,11 @@ class SimNode(Node):
                 return
 
     def _apply(self, u) -> bool:
+        """Adopt a command that passed _valid (the plant checks it again and counts what it refuses)."""
         ok = self.plant.command(u)
         self.plant.commands_received += ok
         if not ok:
-            self._warn_once("non_finite", "ignored a non-finite command; holding the last good one")
+            self._warn_once("plant_rejected", "the plant ignored a command; holding the last good one")
         return ok
 
     def on_timer(self):
@@ -314,7 +407,7 @@ def main(args=None):
     def finish(nodes):
         if nodes[0].p["stats_file"]:
             with open(nodes[0].p["stats_file"], "w") as fh:
-                json.dump(nodes[0].stats(), fh, indent=2)
+                json.dump(nodes[0].stats(), fh, indent=2, allow_nan=False)  # valid JSON: null, never NaN
 
     # any error while building is bad configuration (unknown system, bad parameter): message, exit 2
     return run_nodes("sim", SimNode, args, until=lambda node: node.finished, finish=finish)

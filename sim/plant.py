@@ -2,7 +2,8 @@
 
 `Plant.step(u)` integrates one control period with the system's own `step` (the profile's integrator,
 run with `substep_factor` times more sub-steps; zero-order hold on u), after saturating u to the
-actuator limits and ignoring it if it is not finite (the last good command is held instead).
+actuator limits and ignoring it if it is not finite or has the wrong size (the last good command is held
+instead).
 A constant + random world-frame force F on the centre of mass is added exactly: translation in the world
 frame is linear in the applied forces and does not feed back into the rotation, so over one period with
 F held it adds r += F dt^2 / (2m) and V += F dt / m to the undisturbed solution (for every system).
@@ -63,12 +64,21 @@ class Plant:
             x1 = dataclasses.replace(x1, r=x1.r + F * dt * dt / (2 * m), v=x1.v + x1.R.T @ (F * dt / m))
         return x1, self._observe(x1)
 
-    def command(self, u) -> bool:
-        """Adopt a command (held until the next one); False (and ignored) if it is not finite."""
+    def rejection(self, u) -> str | None:
+        """Why u cannot be a command: "wrong_size" (not action_dim values), "non_finite", or None (good)."""
         u = np.asarray(u, np.float64)
-        if u.shape != (self.system.action_dim,) or not np.all(np.isfinite(u)):
+        if u.shape != (self.system.action_dim,):
+            return "wrong_size"
+        if not np.all(np.isfinite(u)):
+            return "non_finite"
+        return None
+
+    def command(self, u) -> bool:
+        """Adopt a command (held until the next one); False (and ignored, counted) if `rejection` says why not."""
+        if self.rejection(u) is not None:
             self.ignored += 1
             return False
+        u = np.asarray(u, np.float64)
         self.u = np.clip(u, self.lower, self.upper) if self.saturate else u
         return True
 

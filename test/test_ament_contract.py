@@ -45,6 +45,21 @@ def _shebang_interpreter(script: Path) -> str:
     return shlex.split(first[2:])[0]
 
 
+def test_manifest_declares_every_ros_package_imported():
+    """Every ROS package the nodes import (rclpy, *_msgs, *_interfaces) is an <exec_depend> of package.xml."""
+    import re
+    import xml.etree.ElementTree as ET
+
+    declared = {e.text.strip() for e in ET.parse(REPO / 'package.xml').getroot().iter('exec_depend')}
+    imported = set()
+    for path in [*(REPO / 'eqtrack_ros' / 'ros').glob('*.py'), *(REPO / 'sim').glob('*.py')]:
+        for m in re.finditer(r'^\s*(?:from|import)\s+(\w+)', path.read_text(), re.M):
+            if m.group(1) == 'rclpy' or m.group(1).endswith(('_msgs', '_interfaces')):
+                imported.add(m.group(1))
+    assert {'rclpy', 'rcl_interfaces', 'builtin_interfaces'} <= imported  # the scan sees them
+    assert imported <= declared, f'imported but not in package.xml: {sorted(imported - declared)}'
+
+
 @pytest.fixture(scope='module')
 def colcon_ws(tmp_path_factory):
     ws = tmp_path_factory.mktemp('colcon_ws')

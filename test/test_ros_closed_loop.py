@@ -263,3 +263,69 @@ def test_sigterm_stops_every_process(tmp_path):
         except (ProcessLookupError, FileNotFoundError):
             pass
     assert not alive, f"left running: {alive}"
+
+
+def test_summary_is_strict_json():
+    """closed_loop's summary replaces every non-finite float by null (json.dumps(allow_nan=False) succeeds)."""
+    import json
+
+    from eqtrack_ros.ros.closed_loop import json_safe
+
+    got = json_safe({"a": float("nan"), "b": [1.0, float("inf"), {"c": np.float64("nan")}], "d": "x", "e": 2,
+                     "f": None, "g": (0.5, -float("inf"))})
+    assert got == {"a": None, "b": [1.0, None, {"c": None}], "d": "x", "e": 2, "f": None, "g": [0.5, None]}
+    json.dumps(got, allow_nan=False)
+
+
+def test_realtime_quadrotor_measures_latency(tmp_path):
+    """Realtime quadrotor: the sim applies the rotor thrusts as they arrive and takes the latency from the
+    cmd_wrench sent with them (its stamp). Was: no sample, NaN in the stats file and the summary."""
+    import json
+
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in {text}"))
+
+    s, _ = closed_loop(tmp_path, "quadrotor", "--controller", "geometric", "--realtime", "--duration", "2",
+                       "--bag", str(tmp_path / "bag"), env=ros_env())
+    strict((tmp_path / "quadrotor-summary.json").read_text())
+    stats = strict((tmp_path / "bag.logs" / "sim_stats.json").read_text())
+    assert s["lockstep"] is False and s["steps"] == 100
+    assert stats["latency_ms"]["count"] > 0.25 * s["steps"], stats
+    for key in ("p50", "p99", "max"):
+        assert isinstance(s["latency_ms"][key], float) and 0 < s["latency_ms"][key] < 5000, s["latency_ms"]
+
+
+def test_shipped_config_flies_the_three_nodes(tmp_path):
+    """sim, reference and tracker started with config/particle.yaml, as the README shows: the reference starts
+    at 0 on the sim's clock (start_time: 0.0), so the odometry falls inside its span and the tracker tracks it.
+    Was: start = the reference node's system time (about 1.7e9 s), the tracker held the first point forever."""
+    import signal
+    import subprocess
+    import time
+
+    from ros_testing import BIN, REPO
+
+    from eqtrack_ros.ros.bag import read_flight
+
+    env = ros_env()
+    bag, stats = tmp_path / "bag", tmp_path / "sim_stats.json"
+    common = ["--ros-args", "--params-file", str(REPO / "config" / "particle.yaml"), "-p", "duration:=3.0"]
+    extra = {"tracker": ["-p", "controller:=pd", "-p", f"log_bag:={bag}"], "reference": [],
+             "sim": ["-p", f"stats_file:={stats}"]}
+    procs = {name: subprocess.Popen([str(BIN / name), *common, *args], env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+             for name, args in extra.items()}
+    try:
+        procs["sim"].wait(300)
+        time.sleep(0.5)  # the last commands reach the tracker's bag
+    finally:
+        for name in ("tracker", "reference", "sim"):
+            if procs[name].poll() is None:
+                procs[name].send_signal(signal.SIGINT)
+        outs = {name: p.communicate(timeout=60)[0] for name, p in procs.items()}
+    assert procs["sim"].returncode == 0 and procs["tracker"].returncode == 0, outs
+    flight = read_flight(bag)
+    assert flight.reference.start == 0.0, outs["reference"]
+    tau = np.array([o.stamp for o in flight.odometry]) - flight.reference.start
+    inside = (tau >= flight.reference.times[0]) & (tau <= flight.reference.times[-1])
+    assert len(flight.odometry) >= 40 and inside.all(), (tau[:3], outs["sim"])

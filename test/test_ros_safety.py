@@ -219,35 +219,66 @@ def test_sigterm_finalises_the_tracker_bag(graph):
     assert len(flight.rotors) >= len(on_wire) - 2
 
 
+def _sim_flight(tmp_path, params, setup, timeout=120.0):
+    """Run a `sim` process with `params` (NAME:=VALUE) and a stats file; this process plays the other nodes:
+    setup(node, spin_until, output) creates its publishers/subscriptions (and may publish and wait on the sim's
+    output lines), then it spins until the sim exits. Returns (stats dict or None, sim output, exit code)."""
+    import json
+    import threading
+
+    import rclpy
+
+    env = ros_env()
+    stats = tmp_path / "stats.json"
+    args = [a for item in [*params, f"stats_file:={stats}"] for a in ("-p", item)]
+    sim = subprocess.Popen([str(BIN / "sim"), "--ros-args", *args], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    output = []
+    reader = threading.Thread(target=lambda: output.extend(iter(sim.stdout.readline, "")), daemon=True)
+    reader.start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
+    try:
+        node = rclpy.create_node("sim_commander", context=ctx)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+
+        def spin_until(pred, seconds):
+            end = time.monotonic() + seconds
+            while not pred() and sim.poll() is None and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.05)
+            return pred()
+
+        setup(node, spin_until, output)
+        spin_until(lambda: False, timeout)
+    finally:
+        rclpy.shutdown(context=ctx)
+        if sim.poll() is None:
+            sim.send_signal(signal.SIGINT)
+        sim.wait(30)
+        reader.join(10)
+    return (json.loads(stats.read_text()) if stats.exists() else None), "".join(output), sim.returncode
+
+
+def _reliable(depth=50):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=depth, reliability=ReliabilityPolicy.RELIABLE)
+
+
 def test_sim_ignores_non_finite_commands_and_times_out(tmp_path):
     """Lockstep sim: NaN answers are ignored (last good command held), the lockstep timeout steps on,
     the flight finishes with finite odometry."""
-    import json
-
-    import rclpy
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from eqtrack_ros.ros import convert
     from eqtrack_ros.runtime import Command
 
-    env = ros_env()
-    stats = tmp_path / "stats.json"
-    sim = subprocess.Popen(
-        [str(BIN / "sim"), "--ros-args", "-p", "system:=particle", "-p", "wait_for_reference:=false",
-         "-p", "duration:=1.0", "-p", "lockstep_timeout:=0.3", "-p", "start_delay:=0.1",
-         "-p", "initial_position:=[1.0,2.0,3.0]", "-p", f"stats_file:={stats}"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=int(env["ROS_DOMAIN_ID"]))
-    try:
-        node = rclpy.create_node("nan_commander", context=ctx)
-        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        pub = node.create_publisher(WrenchStamped, "cmd_wrench", reliable)
-        odoms = []
+    odoms = []
+
+    def setup(node, spin_until, output):
+        pub = node.create_publisher(WrenchStamped, "cmd_wrench", _reliable())
 
         def answer(msg):
             o = convert.odometry_from_msg(msg)
@@ -256,23 +287,152 @@ def test_sim_ignores_non_finite_commands_and_times_out(tmp_path):
             force = np.full(3, np.nan) if k % 5 == 0 else np.array([0.5, 0.0, 0.0])
             pub.publish(convert.wrench_msg(Command(o.stamp, force, np.zeros(3), force, "test", o.stamp_ns)))
 
-        node.create_subscription(Odometry, "odom", answer, reliable)
-        end = time.monotonic() + 120
-        while sim.poll() is None and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.05)
-    finally:
-        rclpy.shutdown(context=ctx)
-    out = sim.communicate(timeout=30)[0]
-    assert sim.returncode == 0, out
-    s = json.loads(stats.read_text())
+        node.create_subscription(Odometry, "odom", answer, _reliable())
+
+    s, out, rc = _sim_flight(tmp_path, ["system:=particle", "wait_for_reference:=false", "duration:=1.0",
+                                        "lockstep_timeout:=0.3", "start_delay:=0.1",
+                                        "initial_position:=[1.0,2.0,3.0]"], setup)
+    assert rc == 0, out
     nan_answers = sum(1 for k in range(1, len(odoms) + 1) if k % 5 == 0)
     assert s["steps"] == 20 and len(odoms) == 20
     assert s["ignored_commands"] == nan_answers == s["lockstep_timeouts"] == 4
+    assert s["ignored_by_kind"] == {"cmd_wrench.non_finite": 4}
     assert "non-finite command" in out and "holding the last command" in out
     for o in odoms:
         assert np.all(np.isfinite(o.position)) and np.all(np.isfinite(o.linear))
     # the held command (0.5 N on x) kept accelerating the 1 kg particle: v_x = 0.5 m/s^2 * t
     assert odoms[-1].linear[0] == pytest.approx(0.5 * 19 * 0.05, rel=1e-4)
+
+
+def test_quadrotor_sim_rejects_and_counts_bad_commands(tmp_path):
+    """Lockstep quadrotor sim: NaN rotor thrusts, a rotor array of the wrong size and a NaN cmd_wrench are each
+    ignored, warned about (own text per kind) and counted; each such step ends by the lockstep timeout."""
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import Command
+    from eqtrack_ros.systems import make_system
+
+    system = make_system("quadrotor")
+    hover = np.full(4, system.hover_thrust)
+    wrench = np.asarray(system.mixer, np.float64) @ hover  # (collective thrust, torque)
+    force, torque = np.array([0.0, 0.0, wrench[0]]), wrench[1:]
+    bad = {3: "nan_rotors", 5: "short_rotors", 7: "nan_wrench"}  # answer k (1-based) -> what is wrong
+    odoms = []
+
+    def setup(node, spin_until, output):
+        pub_w = node.create_publisher(WrenchStamped, "cmd_wrench", _reliable())
+        pub_r = node.create_publisher(Float64MultiArray, "cmd_rotor_thrusts", _reliable())
+
+        def answer(msg):
+            o = convert.odometry_from_msg(msg)
+            odoms.append(o)
+            kind = bad.get(len(odoms))
+            u = {"nan_rotors": np.full(4, np.nan), "short_rotors": hover[:3]}.get(kind, hover)
+            f = np.full(3, np.nan) if kind == "nan_wrench" else force
+            pub_r.publish(convert.rotor_msg(u))  # as the tracker: thrusts, then the wrench with the stamp
+            pub_w.publish(convert.wrench_msg(Command(o.stamp, hover, torque, f, "test", o.stamp_ns)))
+
+        node.create_subscription(Odometry, "odom", answer, _reliable())
+
+    s, out, rc = _sim_flight(tmp_path, ["system:=quadrotor", "wait_for_reference:=false", "duration:=0.2",
+                                        "lockstep_timeout:=0.5", "start_delay:=0.1"], setup)
+    assert rc == 0, out
+    assert s["steps"] == 10 and len(odoms) == 10
+    assert s["ignored_by_kind"] == {"cmd_rotor_thrusts.non_finite": 1, "cmd_rotor_thrusts.wrong_size": 1,
+                                    "cmd_wrench.non_finite": 1}, (s, out)
+    assert s["ignored_commands"] == 3 and s["lockstep_timeouts"] == 3
+    assert "ignored a non-finite command on cmd_rotor_thrusts" in out
+    assert "ignored a command with 3 values (expected 4) on cmd_rotor_thrusts" in out
+    assert "ignored a non-finite command on cmd_wrench" in out
+    for o in odoms:  # hover thrust held throughout: at rest, finite
+        assert np.all(np.isfinite(o.position)) and np.all(np.abs(o.position) < 1e-3), o.position
+
+
+def test_sim_ignores_a_bad_first_reference_pose(tmp_path):
+    """A reference with a zero quaternion or a NaN position is ignored with a warning (the sim keeps waiting);
+    the next good one (quaternion norm 1.03: accepted, normalised) is the initial pose."""
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import Command, ReferenceTrajectory, planned_trajectory
+    from eqtrack_ros.systems import make_system
+
+    traj = planned_trajectory(make_system("particle"), seed=0, duration=2.0, start=0.0)
+
+    def with_first(position=None, orientation=None):
+        d = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in traj.__dict__.items()}
+        if position is not None:
+            d["positions"][0] = position
+        if orientation is not None:
+            d["orientations"][0] = orientation
+        return convert.reference_msg(ReferenceTrajectory(**d))
+
+    odoms = []
+    found = lambda output, text: any(text in line for line in output)  # noqa: E731
+
+    def setup(node, spin_until, output):
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        pub_ref = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
+        pub = node.create_publisher(WrenchStamped, "cmd_wrench", _reliable())
+
+        def answer(msg):
+            o = convert.odometry_from_msg(msg)
+            odoms.append(o)
+            pub.publish(convert.wrench_msg(Command(o.stamp, np.zeros(3), np.zeros(3), np.zeros(3), "test",
+                                                   o.stamp_ns)))
+
+        node.create_subscription(Odometry, "odom", answer, _reliable())
+        pub_ref.publish(with_first(orientation=np.zeros(4)))
+        assert spin_until(lambda: found(output, "first orientation has norm 0"), 120), "".join(output)
+        pub_ref.publish(with_first(position=np.array([np.nan, 0.0, 0.0])))
+        assert spin_until(lambda: found(output, "first point is not finite"), 30), "".join(output)
+        assert not odoms and not found(output, "starting at"), "the sim started from a bad reference"
+        pub_ref.publish(with_first(position=np.array([1.0, 2.0, 3.0]), orientation=np.array([0.0, 0.0, 0.0, 1.03])))
+
+    s, out, rc = _sim_flight(tmp_path, ["system:=particle", "duration:=0.1", "lockstep_timeout:=0.5",
+                                        "start_delay:=0.1"], setup)
+    assert rc == 0, out
+    assert s["steps"] == 2 and len(odoms) == 2, out
+    np.testing.assert_allclose(odoms[0].position, [1.0, 2.0, 3.0], atol=1e-9)
+    for o in odoms:
+        assert np.all(np.isfinite(o.position)) and np.all(np.isfinite(o.linear))
+
+
+def test_sim_latency_memory_bounded_and_stats_json_safe():
+    """In-process SimNode (never spun): no latency sample -> null (strict JSON); latency samples beyond
+    LATENCY_SAMPLES drop the oldest (a flight with duration 0 runs forever), `count` keeps the total."""
+    import json
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from eqtrack_sim.node import LATENCY_SAMPLES, SimNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    try:
+        node = SimNode(context=ctx, parameter_overrides=[Parameter("system", Parameter.Type.STRING, "particle")])
+        s = node.stats()
+        assert s["latency_ms"] == {"p50": None, "p99": None, "max": None, "count": 0}
+        json.dumps(s, allow_nan=False)
+        n = LATENCY_SAMPLES + 5
+        for k in range(n):
+            node.published_at[k] = node._wall() - (1.0 if k < 5 else 0.001)  # the oldest 5: 1000 ms
+            node._latency(k)
+        s = node.stats()
+        assert len(node.latency_ms) == LATENCY_SAMPLES and s["latency_ms"]["count"] == n
+        assert s["latency_ms"]["max"] < 500.0  # the 1000 ms samples were the oldest: dropped
+        json.dumps(s, allow_nan=False)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
 
 
 def test_best_effort_odom_is_in_the_tracker_bag(tmp_path):

@@ -1,11 +1,13 @@
-"""Bad tracker configuration fails at start-up: non-zero exit and a message naming the problem.
+"""Bad tracker and sim configuration fails at start-up: non-zero exit and a message naming the problem.
 
-All cases start in parallel (each is a real `tracker` process that exits before creating its graph).
+All cases start in parallel (each is a real `tracker` or `sim` process that exits before creating its graph).
 """
 
 import json
+import re
 import shutil
 import subprocess
+import time
 
 import numpy as np
 import pytest
@@ -83,5 +85,79 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
         out, err = proc.communicate(timeout=240)
         expect = CASES[name][1].format(d=policies)
         if proc.returncode != 2 or expect not in err or not err.startswith("tracker: error:"):
+            failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
+    assert not failures, "\n".join(failures)
+
+
+# Bad sim parameters: checked in SimNode.__init__ (check_parameters), before anything is simulated. Every rule
+# is covered in-process (cheap); one real `sim` process per kind of error shows the `sim: error:` / exit 2 path.
+SIM_BAD_VALUES = {
+    "initial_position": ([1.0, 2.0], "parameter 'initial_position' must have 3 values"),
+    "initial_offset": ([0.1, 0.2], "parameter 'initial_offset' must have 3 values"),
+    "disturbance_force": ([0.0], "parameter 'disturbance_force' must have 3 values"),
+    "lockstep_timeout": (0.0, "parameter 'lockstep_timeout' must be > 0"),
+    "substep_factor": (0, "parameter 'substep_factor' must be >= 1"),
+    "noise_position_std": (-0.1, "parameter 'noise_position_std' must be finite and >= 0"),
+    "noise_velocity_std": (float("inf"), "parameter 'noise_velocity_std' must be finite and >= 0"),
+    "noise_attitude_std": (-1.0, "parameter 'noise_attitude_std' must be finite and >= 0"),
+    "noise_angular_std": (-1.0, "parameter 'noise_angular_std' must be finite and >= 0"),
+    "disturbance_std": (float("nan"), "parameter 'disturbance_std' must be finite and >= 0"),
+    "real_time_factor": (-1.0, "parameter 'real_time_factor' must be finite and >= 0"),
+    "duration": (-1.0, "parameter 'duration' must be >= 0"),
+    "start_delay": (float("nan"), "parameter 'start_delay' must be >= 0"),
+    "min_subscribers": (-1, "parameter 'min_subscribers' must be >= 0"),
+    "system": ("", "parameter 'system' is required"),
+}
+
+
+def _sim_defaults():
+    from eqtrack_sim.node import PARAMETERS
+
+    return {name: default for name, default, *_ in PARAMETERS} | {"system": "particle"}
+
+
+@pytest.mark.parametrize("name", SIM_BAD_VALUES)
+def test_sim_check_parameters_names_the_parameter(name):
+    from eqtrack_sim.node import check_parameters
+
+    check_parameters(_sim_defaults())  # the defaults are fine
+    value, expect = SIM_BAD_VALUES[name]
+    with pytest.raises(ValueError, match=re.escape(expect)):
+        check_parameters(_sim_defaults() | {name: value})
+    with pytest.raises(ValueError, match=re.escape("must be > 0 without lockstep")):
+        check_parameters(_sim_defaults() | {"lockstep": False})
+    check_parameters(_sim_defaults() | {"initial_position": [1.0, 2.0, 3.0], "lockstep": False,
+                                        "real_time_factor": 2.0})
+
+
+# (parameters after system:=particle (None: no parameter at all), text that stderr must contain)
+SIM_CASES = {
+    "no_system": (None, "parameter 'system' is required"),
+    "array_length": (["initial_position:=[1.0,2.0]"], "parameter 'initial_position' must have 3 values"),
+    "not_finite": (["initial_offset:=[0.0,.nan,0.0]"], "parameter 'initial_offset' must be finite"),
+    "range": (["lockstep_timeout:=0.0"], "parameter 'lockstep_timeout' must be > 0"),
+    # a wrong type (rclpy's InvalidParameterTypeException) names the parameter and the type it must have
+    "wrong_type": (["initial_offset:=[1,2,3]"], "parameter 'initial_offset' must be an array of doubles"),
+    "int_for_double": (["lockstep_timeout:=1"], "parameter 'lockstep_timeout' must be a double"),
+}
+
+
+def test_bad_sim_parameters_exit_2_with_message():
+    env = ros_env()
+    procs = {}
+    for name, (params, _) in SIM_CASES.items():
+        args = [a for p in (["system:=particle", *params] if params else []) for a in ("-p", p)]
+        procs[name] = subprocess.Popen([str(BIN / "sim"), "--ros-args", *args], env=env, text=True,
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    failures = []
+    deadline = time.monotonic() + 120  # shared: a case that is not rejected waits for a reference forever
+    for name, proc in procs.items():
+        try:
+            out, err = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:  # it started: the parameter was not rejected
+            proc.kill()
+            out, err = proc.communicate()
+        expect = SIM_CASES[name][1]
+        if proc.returncode != 2 or expect not in err or not err.startswith("sim: error:"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
     assert not failures, "\n".join(failures)

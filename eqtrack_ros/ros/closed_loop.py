@@ -4,7 +4,8 @@
                 [--reference-file F] [--bag DIR] [--json OUT] [--lockstep | --realtime]
 Prints a summary JSON: RMS tracking errors (metrics.py fields, `rms`/`rms_settled` as `eqtrack
 evaluate`, one trajectory), odom->command latency (measured by the sim: odometry published to command
-received, wall clock), wall time, real-time factor, steps, failsafe count and the bag path.
+received, wall clock), wall time, real-time factor, steps, failsafe count and the bag path. The summary is
+strict JSON: an undefined value (no latency sample, a flight shorter than the settling time) is null, never NaN.
 The node executables are taken from the directory of this script when they are there (so an installed
 `closed_loop` flies the installed `tracker`), else run as `python -m` modules.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -176,7 +178,18 @@ def fly(args) -> dict:
                     "process_wall_s": wall, "lockstep": args.lockstep,
                     "executables": {name: cmd[0] if len(cmd) < 3 or cmd[1] != "-m" else cmd[2]
                                     for name, cmd in cmds.items()}})
-    return summary
+    return json_safe(summary)
+
+
+def json_safe(obj):
+    """obj with every non-finite float (in dicts, lists, tuples) replaced by None, i.e. JSON null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
 
 
 def _policy_name(logdir: Path) -> str:
@@ -275,7 +288,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:  # the processes are stopped and the bag finalised (fly's cleanup)
         print("closed_loop: interrupted; processes stopped, the bag holds the flight so far", file=sys.stderr)
         return 130
-    text = json.dumps(summary, indent=2)
+    text = json.dumps(json_safe(summary), indent=2, allow_nan=False)
     print(text)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
