@@ -13,11 +13,16 @@ Protocol (`evaluate`):
 * errors per sample t_k (k = 0 .. T-1): |r - r_d| [cm], |V - V_d| [cm/s] with V = R v the world-frame
   velocity, rotation angle |log(R^T R_d)| [rad], |omega - omega_d| [rad/s] (body rates) -- the definitions of
   metrics.py;
-* RMS per trajectory over the full horizon and over t >= 10 s ("settled");
+* RMS per trajectory over the full horizon and over t >= 10 s ("settled"; a rollout shorter than that
+  has no settled samples: its settled values are NaN here and null in the JSON);
 * Table I aggregation: per training seed, the RMS over its trajectories (sqrt of the mean of the
   per-trajectory mean squares), then mean and std (population, ddof = 0) over seeds. An analytic
   controller is one "seed" (std 0).
 Rollouts are one jitted program: lax.scan over time of vmap over seeds of vmap over trajectories.
+
+The JSON (`summary`, `write_json`) is strict JSON: a non-finite value (a diverged rollout's NaN/inf
+error, or a settled RMS without settled samples) is written as null, and `diverged` counts the rollouts
+that diverged.
 """
 
 from __future__ import annotations
@@ -52,8 +57,34 @@ def fields_for(system: System) -> tuple[str, ...]:
 
 
 def rms(sq, axis=-1):
-    """Root of the mean of squared errors along `axis`."""
-    return np.sqrt(np.mean(np.asarray(sq, np.float64), axis=axis))
+    """Root of the mean of squared errors along `axis` (NaN, without a warning, where that axis is empty)."""
+    sq = np.asarray(sq, np.float64)
+    if sq.shape[axis] == 0:
+        return np.full(tuple(np.delete(sq.shape, axis % sq.ndim)), np.nan)
+    return np.sqrt(np.mean(sq, axis=axis))
+
+
+def json_safe(obj):
+    """`obj` with every non-finite float (NaN, ±inf; also numpy scalars) replaced by None, so that
+    json.dumps(..., allow_nan=False) writes valid JSON (null) instead of the non-standard NaN."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def finite(value) -> bool:
+    """A mean/std read from a summary is a number (not None/null, not NaN or inf)."""
+    return value is not None and math.isfinite(value)
 
 
 @dataclass
@@ -88,19 +119,21 @@ class Evaluation:
     def seed_rms(self, settled: bool = False) -> dict:
         """{field: (seeds,)}: RMS over each seed's trajectories (and time)."""
         m = self._mask(settled)
-        return {k: rms(v[..., m].reshape(v.shape[0], -1)) for k, v in self.sq.items()}
+        return {k: rms(v[..., m].reshape(v.shape[0], v.shape[1] * int(m.sum()))) for k, v in self.sq.items()}
 
     def aggregate(self, settled: bool = False) -> dict:
         """Table I: {field: {mean, std}} over seeds."""
         return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in self.seed_rms(settled).items()}
 
     def best_seed(self) -> int:
-        return int(np.argmin(self.seed_rms()["position_cm"]))
+        """The seed with the lowest position RMS (a non-finite one, a diverged seed, is never the best)."""
+        r = self.seed_rms()["position_cm"]
+        return int(np.argmin(np.where(np.isfinite(r), r, np.inf)))
 
     def summary(self) -> dict:
-        """The documented JSON object (plus per-seed values and the protocol)."""
+        """The documented JSON object (plus per-seed values and the protocol); non-finite values are None."""
         bound = self.system.profile.termination.max_position_error
-        return {
+        return json_safe({
             "system": self.system.name,
             "controller": self.controller,
             "trajectories": self.n_trajectories,
@@ -117,9 +150,10 @@ class Evaluation:
                 "duration_s": float(self.times[-1] - self.times[0] + self.system.dt),
                 "dt_s": float(self.system.dt),
                 "settle_s": self.settle_s,
+                "settled_samples": int(np.sum(self._mask(True))),
                 **self.info,
             },
-        }
+        })
 
 
 # ------------------------------------------------------------------------------------------------
@@ -237,7 +271,8 @@ def stack_policies(policies):
     first = policies[0]
     for p in policies[1:]:
         same = (p.variant.key == first.variant.key and p.activation == first.activation
-                and p.obs_clip == first.obs_clip and [w.shape for w, _ in p.layers] == [w.shape for w, _ in first.layers])
+                and p.obs_clip == first.obs_clip and p.obs_normalisation == first.obs_normalisation
+                and [w.shape for w, _ in p.layers] == [w.shape for w, _ in first.layers])
         if not same:
             raise pol.PolicyError(f"{p.path}: differs from {first.path} in variant or architecture; cannot stack seeds")
     params = {
@@ -246,11 +281,11 @@ def stack_policies(policies):
         "mean": jnp.stack([p.obs_mean for p in policies]),
         "var": jnp.stack([p.obs_var for p in policies]),
     }
-    variant, clip, act = first.variant, first.obs_clip, first.activation
+    variant, clip, act, kind = first.variant, first.obs_clip, first.activation, first.obs_normalisation
 
     def command_for(system):
         def command(prm, s):
-            obs = pol.normalise_obs(jnp, variant.observe(system, s), prm["mean"], prm["var"], clip)
+            obs = pol.actor_input(jnp, variant.observe(system, s), prm["mean"], prm["var"], clip, kind)
             a = pol.mlp(jnp, prm["layers"], obs, act)
             return system.clip(variant.lift(system, s, a))
 
@@ -357,7 +392,7 @@ def write_json(ev: Evaluation, path) -> dict:
     out = ev.summary()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=2, allow_nan=True) + "\n")
+    path.write_text(json.dumps(out, indent=2, allow_nan=False) + "\n")
     return out
 
 
@@ -370,5 +405,5 @@ def format_row(agg: dict, fields) -> str:
             continue
         m, s = agg[k]["mean"], agg[k]["std"]
         d = 1 if k in ("position_cm", "velocity_cm_s") else 2
-        cells.append("nan" if not math.isfinite(m) else f"{m:.{d}f} ± {s:.{d}f}")
+        cells.append("nan" if not finite(m) else f"{m:.{d}f} ± {s:.{d}f}")
     return " | ".join(cells)

@@ -3,6 +3,10 @@
 A policy is two files with the same stem:
   <name>.npz   weights (actor.<i>.w, actor.<i>.b, actor.log_std) and the observation-normalisation
                statistics (obs_norm.mean, obs_norm.var) the actor was trained with;
+               observation.normalisation in the .json says how they are applied: kind
+               "running_mean_std" (clip((obs - mean) / sqrt(var + eps), ±clip); the default, and what files
+               without the field mean) or "none" (the actor was trained on raw observations: no
+               normalisation and no clipping; the statistics are stored but unused);
   <name>.json  what the weights mean: system, variant, profile name + hash of its values, dt,
                observation layout and size, action size and scaling, network architecture,
                training steps, seed, config, package version, git commit, evaluation summary.
@@ -29,6 +33,8 @@ FORMAT_VERSION = 1
 SOURCE_POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
 ACTIVATIONS = ("tanh", "relu")
 OBS_EPS = 1e-8  # added to the running variance before the square root
+NORMALISATIONS = ("running_mean_std", "none")  # observation.normalisation.kind
+DEFAULT_OBS_CLIP = 10.0  # a running_mean_std file without a clip
 
 
 class PolicyError(ConfigError):
@@ -41,6 +47,14 @@ class PolicyError(ConfigError):
 def normalise_obs(xp, obs, mean, var, clip):
     """(obs - mean) / sqrt(var + eps), clipped to ±clip: identical for every variant."""
     return xp.clip((obs - mean) / xp.sqrt(var + OBS_EPS), -clip, clip)
+
+
+def actor_input(xp, obs, mean, var, clip, kind: str = "running_mean_std"):
+    """What the actor sees: normalise_obs for kind "running_mean_std", the raw observation for "none"
+    (training with normalize_observations: false); the same choice as ppo.make_trainer's norm()."""
+    if kind == "none":
+        return obs
+    return normalise_obs(xp, obs, mean, var, clip)
 
 
 def mlp(xp, layers, x, activation: str = "tanh"):
@@ -84,13 +98,23 @@ def save_policy(
     *,
     hidden: tuple[int, ...],
     activation: str = "tanh",
-    obs_clip: float = 10.0,
+    obs_clip: float = DEFAULT_OBS_CLIP,
+    normalisation: str = "running_mean_std",
     training: dict | None = None,
     evaluation: dict | None = None,
 ) -> Path:
-    """Write <stem>.npz + <stem>.json for an actor trained on (system, variant); returns the .json path."""
+    """Write <stem>.npz + <stem>.json for an actor trained on (system, variant); returns the .json path.
+
+    normalisation: "running_mean_std" (the actor saw normalise_obs(obs, mean, var, obs_clip)) or "none"
+    (it saw raw observations; obs_clip is not written, mean/var are stored but unused)."""
     from . import __version__
 
+    if normalisation not in NORMALISATIONS:
+        raise PolicyError(f"unknown observation normalisation {normalisation!r}; known: {list(NORMALISATIONS)}")
+    if normalisation == "none":
+        norm_meta = {"kind": "none"}
+    else:
+        norm_meta = {"kind": normalisation, "clip": float(obs_clip), "eps": OBS_EPS}
     stem = _stem(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     arrays = policy_arrays(actor_layers, log_std, obs_mean, obs_var)
@@ -103,7 +127,7 @@ def save_policy(
         "observation": {
             "size": int(variant.obs_size),
             "layout": [[n, int(k)] for n, k in variant.layout],
-            "normalisation": {"kind": "running_mean_std", "clip": float(obs_clip), "eps": OBS_EPS},
+            "normalisation": norm_meta,
         },
         "action": {
             "size": int(system.action_dim),
@@ -150,8 +174,9 @@ class Policy:
     log_std: np.ndarray
     obs_mean: np.ndarray
     obs_var: np.ndarray
-    obs_clip: float
+    obs_clip: float | None  # None for normalisation "none"
     activation: str
+    obs_normalisation: str = "running_mean_std"  # observation.normalisation.kind
 
     @property
     def obs_size(self) -> int:
@@ -166,13 +191,15 @@ class Policy:
         import jax.numpy as jnp
 
         # numpy weights enter the trace as constants (no device arrays cached across traces)
-        x = normalise_obs(jnp, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var, self.obs_clip)
+        x = actor_input(jnp, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var, self.obs_clip,
+                        self.obs_normalisation)
         return mlp(jnp, self.layers, x, self.activation)
 
     def act_numpy(self, obs) -> np.ndarray:
         """The same forward pass in numpy (float32), for a per-step call that needs no jit."""
         obs = np.asarray(obs, dtype=np.float32)
-        x = normalise_obs(np, obs, self.obs_mean, self.obs_var, np.float32(self.obs_clip))
+        clip = None if self.obs_clip is None else np.float32(self.obs_clip)
+        x = actor_input(np, obs, self.obs_mean, self.obs_var, clip, self.obs_normalisation)
         return mlp(np, self.layers, x, self.activation).astype(np.float32)
 
     def controller(self, system):
@@ -225,16 +252,43 @@ def _check_profile(path: Path, meta: dict, system) -> None:
         raise PolicyError(f"{path}: dt mismatch: policy {dt} s, running system {system.dt} s")
 
 
+def _normalisation(meta: dict, path: Path) -> tuple[str, float | None]:
+    """(kind, clip) from observation.normalisation; absent: running_mean_std with the default clip."""
+    norm = meta["observation"].get("normalisation", {})
+    if not isinstance(norm, dict):
+        raise PolicyError(f"{path}: observation.normalisation must be an object, got {norm!r}")
+    kind = norm.get("kind", "running_mean_std")
+    if not isinstance(kind, str) or kind not in NORMALISATIONS:
+        raise PolicyError(f"{path}: unknown observation.normalisation.kind {kind!r}; known: {list(NORMALISATIONS)}")
+    if kind == "none":
+        return kind, None
+    clip = norm.get("clip", DEFAULT_OBS_CLIP)
+    if isinstance(clip, bool) or not isinstance(clip, (int, float)) or not math.isfinite(clip) or clip <= 0:
+        raise PolicyError(f"{path}: observation.normalisation.clip must be a finite positive number, got {clip!r}")
+    return kind, float(clip)
+
+
 def load_policy(path, system=None) -> Policy:
     """Load and validate a policy (.json, .npz or their stem). `system` defaults to the shipped profile.
 
     Raises PolicyError for: a missing file, unknown system/variant, a profile (or dt) that differs
-    from the running system's, an observation/action/weight shape mismatch, non-finite weights.
+    from the running system's, an observation/action/weight shape mismatch, non-float or non-finite
+    weights, a bad normalisation (unknown kind, clip not a finite positive number); anything else a
+    malformed file trips is a PolicyError naming the file too.
     """
+    stem = _stem(path)
+    try:
+        return _load_policy(stem, system)
+    except PolicyError:
+        raise
+    except Exception as exc:  # a malformed value the checks did not anticipate: still a clean, named error
+        raise PolicyError(f"{stem.with_suffix('.json')}: malformed policy: {type(exc).__name__}: {exc}") from exc
+
+
+def _load_policy(stem: Path, system) -> Policy:
     from .quotients import get_variant
     from .systems import make_system
 
-    stem = _stem(path)
     jpath, npath = stem.with_suffix(".json"), stem.with_suffix(".npz")
     meta = _read_json(jpath)
     if not npath.is_file():
@@ -245,6 +299,9 @@ def load_policy(path, system=None) -> Policy:
 
     system_name = _require(meta, jpath, "system")
     variant_name = _require(meta, jpath, "variant")
+    for key, value in (("system", system_name), ("variant", variant_name)):
+        if not isinstance(value, str):
+            raise PolicyError(f"{jpath}: '{key}' must be a string, got {value!r}")
     try:
         variant = get_variant(system_name, variant_name)
         if system is None:
@@ -268,7 +325,7 @@ def load_policy(path, system=None) -> Policy:
         raise PolicyError(f"{jpath}: unknown activation '{activation}'; known: {list(ACTIVATIONS)}")
     if not isinstance(hidden, list) or not all(isinstance(h, int) and h > 0 for h in hidden):
         raise PolicyError(f"{jpath}: network.hidden must be a list of positive integers, got {hidden!r}")
-    obs_clip = float(meta["observation"].get("normalisation", {}).get("clip", 10.0))
+    obs_kind, obs_clip = _normalisation(meta, jpath)
 
     try:
         with np.load(npath, allow_pickle=False) as data:
@@ -289,6 +346,8 @@ def load_policy(path, system=None) -> Policy:
             raise PolicyError(f"{npath}: missing array '{k}'")
         if arrays[k].shape != shape:
             raise PolicyError(f"{npath}: shape mismatch: '{k}' has shape {arrays[k].shape}, expected {shape}")
+        if not np.issubdtype(arrays[k].dtype, np.floating):
+            raise PolicyError(f"{npath}: '{k}' has dtype {arrays[k].dtype}, expected a float array")
         if not np.all(np.isfinite(arrays[k])):
             raise PolicyError(f"{npath}: non-finite values in '{k}'")
     extra = sorted(set(arrays) - set(expected))
@@ -310,6 +369,7 @@ def load_policy(path, system=None) -> Policy:
         obs_var=f32(arrays["obs_norm.var"]),
         obs_clip=obs_clip,
         activation=activation,
+        obs_normalisation=obs_kind,
     )
 
 

@@ -7,7 +7,8 @@ does not change the result) and shards the seed axis over devices with `jax.shar
 than one is present.
 
 Details that matter for short budgets (all identical for every variant of a system):
-  * observations normalised by running mean/variance statistics, exported with the policy;
+  * observations normalised by running mean/variance statistics, exported with the policy
+    (`normalize_observations: false`: raw, unclipped observations, exported as normalisation "none");
   * rewards multiplied by a constant `reward_scale`;
   * truncation (episode time limit) bootstraps from V(obs_final) instead of treating it as terminal;
   * separate actor/critic MLPs, Gaussian with state-independent log-std, Adam + global-norm
@@ -17,6 +18,7 @@ Details that matter for short budgets (all identical for every variant of a syst
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -368,9 +370,16 @@ def make_train(c: PPOConfig, env, total_steps: int | None = None):
 
 
 def seed_sharding(num_seeds: int):
-    """NamedSharding of the leading (seed) axis over all devices, or None with one device / no fit."""
+    """NamedSharding of the leading (seed) axis over all devices, or None with one device / no fit
+    (with a warning when several devices are present but the seeds do not divide over them)."""
     devices = jax.devices()
-    if len(devices) < 2 or num_seeds % len(devices):
+    if len(devices) < 2:
+        return None
+    if num_seeds % len(devices):
+        warnings.warn(
+            f"{num_seeds} seed(s) do not divide evenly over the {len(devices)} {devices[0].platform} devices: the "
+            f"seeds are not sharded and all run on {devices[0]}; use a multiple of {len(devices)} seeds to use "
+            "every device", RuntimeWarning, stacklevel=2)
         return None
     mesh = jax.sharding.Mesh(np.array(devices), ("seeds",))
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seeds"))
@@ -437,6 +446,14 @@ def train_seeds(c: PPOConfig, env, seeds, total_steps: int | None = None, chunk_
 def env_steps_axis(c: PPOConfig, num_updates: int) -> np.ndarray:
     """Env steps per seed after each update."""
     return (np.arange(1, num_updates + 1) * c.batch_size).astype(np.int64)
+
+
+def policy_normalisation(c: PPOConfig) -> dict:
+    """save_policy keywords describing what the actor was trained on (norm() in make_trainer): normalised and
+    clipped observations, or with normalize_observations false the raw, unclipped ones (kind "none")."""
+    if c.normalize_observations:
+        return {"normalisation": "running_mean_std", "obs_clip": c.obs_clip}
+    return {"normalisation": "none"}
 
 
 def actor_of(rs: RunnerState, i: int):

@@ -28,7 +28,8 @@ Sources:
   Astrobee: phi_i(t) = (W_i / (2 pi f_i)) sin(2 pi f_i t + phase_i) with W_i ~ U(-W, W), W the profile's
   angular_rate_amplitude (so |phi'| <= W and |omega| <= |phi'|), R0 uniform on SO(3).
   Quadrotor: psi(t) = psi0 + Y sin(2 pi f t + phase), Y ~ U(-yaw_amplitude, yaw_amplitude), psi0 ~ U(-pi, pi).
-  `lissajous_references` rejects draws that are infeasible (see `check_feasibility`), deterministically.
+  `lissajous_references` rejects draws that are infeasible (see `check_feasibility`) over
+  max(duration, 100 s), deterministically: draw k does not depend on the duration up to 100 s.
 * `load_reference_csv(system, path)`: trajectories planned elsewhere (format below).
 * `SampledReference`: points (t_k, pose, body twist, body twist rate), e.g. a ROS
   trajectory_msgs/MultiDOFJointTrajectory, interpolated on SE(3) between points.
@@ -79,6 +80,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import lie
+from .config import ConfigError
 from .systems import PointMassState, RigidBodyState, System
 from .systems.rigid_body import random_rotation
 
@@ -90,12 +92,15 @@ _quats_to_rotations = jax.jit(jax.vmap(lie.quat_to_rotation))
 _rotations_to_quats = jax.jit(jax.vmap(lie.rotation_to_quat))
 
 
-class ReferenceFileError(ValueError):
-    """A reference file is malformed; the message names the file, line and column."""
+class ReferenceFileError(ConfigError):
+    """A reference file is missing, unreadable or malformed; the message names the file (and line and column).
+
+    A ConfigError (so a ValueError): `eqtrack` prints it as `eqtrack <command>: error: ...` and exits 2."""
 
 
-class InfeasibleReferenceError(ValueError):
-    """A reference needs actuator commands outside the limits; the message says where and by how much."""
+class InfeasibleReferenceError(ConfigError):
+    """A reference needs actuator commands outside the limits; the message says where and by how much
+    (a ConfigError, so a ValueError)."""
 
 
 class _Static:
@@ -348,15 +353,22 @@ def limit_excess(system: System, u):
     return jnp.maximum(u - system.u_upper, system.u_lower - u)
 
 
+# Lissajous draws are checked for feasibility over at least this horizon whatever the duration asked for, so
+# draw k is the same reference for every duration <= 100 s (the ROS reference node's 60 s default and
+# `eqtrack evaluate`'s 100 s give the same draws).
+FEASIBILITY_HORIZON_S = 100.0
+
+
 def lissajous_references(system: System, n: int, seed: int = 0, duration: float = 100.0, margin: float = 0.0):
     """n feasible Lissajous references (batched Reference), the same for a given (system, n, seed).
 
     Candidate i is drawn with fold_in(PRNGKey(seed), i), in order; those whose u_d leaves the limits (shrunk
-    by `margin`, actuator units) anywhere on [0, duration] (checked every control period) are skipped, so the
-    first k references are the same whatever n >= k (the ROS reference publisher's draw `seed` is the
-    evaluation's first reference)."""
+    by `margin`, actuator units) anywhere on [0, max(duration, FEASIBILITY_HORIZON_S)] (checked every control
+    period) are skipped. So the first k references are the same whatever n >= k, and for every duration up to
+    100 s (the ROS reference publisher's draw `seed`, 60 s by default, is the evaluation's first reference)."""
     key = jax.random.PRNGKey(seed)
-    times = jnp.arange(0.0, duration + 1e-6, system.dt, dtype=jnp.float32)
+    horizon = max(float(duration), FEASIBILITY_HORIZON_S)
+    times = jnp.arange(0.0, horizon + 1e-6, system.dt, dtype=jnp.float32)
     chosen, batch = [], max(2 * n, 8)
     for round_ in range(20):
         # candidate i uses fold_in(key, i): the k-th feasible reference does not depend on n
@@ -443,42 +455,62 @@ _KNOWN = ("t",) + _POS + ("yaw",) + _QUAT + _VEL + _ACC
 
 
 def _read_csv(path: Path):
-    """-> (header, data (n, cols), line numbers); ReferenceFileError with line:column on malformed input."""
+    """-> (header, data (n, cols), line numbers); ReferenceFileError with line:column on malformed input,
+    and naming the file when it cannot be read (missing, a directory, not text)."""
+    try:
+        with open(path, newline="") as fh:
+            return _parse_csv(path, fh)
+    except FileNotFoundError:
+        raise ReferenceFileError(f"{path}: reference file not found") from None
+    except OSError as exc:
+        raise ReferenceFileError(f"{path}: cannot read reference file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ReferenceFileError(f"{path}: not a text (UTF-8) CSV file: {exc.reason} at byte {exc.start}") from None
+
+
+def _parse_csv(path: Path, fh):
     header, header_line, rows, lines = None, 0, [], []
-    with open(path, newline="") as fh:
-        for lineno, fields in enumerate(csv.reader(fh), start=1):
-            if not fields or all(not f.strip() for f in fields) or fields[0].lstrip().startswith("#"):
-                continue
-            fields = [f.strip() for f in fields]
-            if header is None:
-                header, header_line = fields, lineno
-                for col, name in enumerate(fields, start=1):
-                    if name not in _KNOWN:
-                        raise ReferenceFileError(
-                            f"{path}:{lineno}:{col}: unknown column {name!r}; known columns: {', '.join(_KNOWN)}"
-                        )
-                    if fields.index(name) != col - 1:
-                        raise ReferenceFileError(f"{path}:{lineno}:{col}: column {name!r} appears twice")
-                continue
-            if len(fields) != len(header):
-                col = min(len(fields), len(header)) + 1
-                raise ReferenceFileError(
-                    f"{path}:{lineno}:{col}: expected {len(header)} values (header on line {header_line}), "
-                    f"got {len(fields)}"
-                )
-            row = []
-            for col, (name, text) in enumerate(zip(header, fields), start=1):
-                try:
-                    value = float(text)
-                except ValueError:
+    reader = csv.reader(fh)
+    while True:
+        try:
+            fields = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:
+            raise ReferenceFileError(f"{path}:{reader.line_num}:1: {exc}") from None
+        lineno = reader.line_num
+        if not fields or all(not f.strip() for f in fields) or fields[0].lstrip().startswith("#"):
+            continue
+        fields = [f.strip() for f in fields]
+        if header is None:
+            header, header_line = fields, lineno
+            for col, name in enumerate(fields, start=1):
+                if name not in _KNOWN:
                     raise ReferenceFileError(
-                        f"{path}:{lineno}:{col} ({name}): cannot parse {text!r} as a number"
-                    ) from None
-                if not math.isfinite(value):
-                    raise ReferenceFileError(f"{path}:{lineno}:{col} ({name}): value {text!r} is not finite")
-                row.append(value)
-            rows.append(row)
-            lines.append(lineno)
+                        f"{path}:{lineno}:{col}: unknown column {name!r}; known columns: {', '.join(_KNOWN)}"
+                    )
+                if fields.index(name) != col - 1:
+                    raise ReferenceFileError(f"{path}:{lineno}:{col}: column {name!r} appears twice")
+            continue
+        if len(fields) != len(header):
+            col = min(len(fields), len(header)) + 1
+            raise ReferenceFileError(
+                f"{path}:{lineno}:{col}: expected {len(header)} values (header on line {header_line}), "
+                f"got {len(fields)}"
+            )
+        row = []
+        for col, (name, text) in enumerate(zip(header, fields), start=1):
+            try:
+                value = float(text)
+            except ValueError:
+                raise ReferenceFileError(
+                    f"{path}:{lineno}:{col} ({name}): cannot parse {text!r} as a number"
+                ) from None
+            if not math.isfinite(value):
+                raise ReferenceFileError(f"{path}:{lineno}:{col} ({name}): value {text!r} is not finite")
+            row.append(value)
+        rows.append(row)
+        lines.append(lineno)
     if header is None:
         raise ReferenceFileError(f"{path}:1:1: empty file (no header line)")
     return header, header_line, np.asarray(rows, dtype=np.float64).reshape(len(rows), len(header)), lines

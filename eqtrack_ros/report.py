@@ -55,13 +55,20 @@ def _curves(system: str, variant: str, runs: Path | None) -> Path | None:
 
 
 # A rollout whose state blew up (e.g. a quadrotor spinning ever faster after it left the bounds) has
-# non-finite errors, and so has any mean over it: said in words rather than printed as "nan".
+# non-finite errors, and so has any mean over it: said in words rather than printed as "nan". In the
+# summaries (evaluate.summary, the per-row JSON, report.json) such a value is null (None).
 NON_FINITE = "diverged (non-finite)"
+_finite = evaluate.finite
 
 
-def _ranked(m: float) -> float:
-    """Comparison value of a mean error: a non-finite one (a diverged rollout) is worse than any number."""
-    return m if math.isfinite(m) else math.inf
+def _ranked(m) -> float:
+    """Comparison value of a mean error: a non-finite or null one (a diverged rollout) is worse than any number."""
+    return float(m) if _finite(m) else math.inf
+
+
+def _num(m, fmt: str) -> str:
+    """A mean error formatted, or NON_FINITE for a null/non-finite one."""
+    return format(m, fmt) if _finite(m) else NON_FINITE
 
 
 def _cell(agg, k, significant: bool = False):
@@ -69,8 +76,10 @@ def _cell(agg, k, significant: bool = False):
     if k not in agg:
         return "-"
     m, s = agg[k]["mean"], agg[k]["std"]
-    if not math.isfinite(m):
+    if not _finite(m):
         return NON_FINITE
+    if not _finite(s):
+        s = math.nan
     if significant:
         return f"{m:.3g} ± {s:.2g}"
     d = 1 if k in ("position_cm", "velocity_cm_s") else 2
@@ -127,7 +136,7 @@ def _finish(ev, kind, name, source, figures: Path, log):
     summary = evaluate.write_json(ev, figures / f"{stem}.json")
     plot = evaluate.plot_errors(ev, figures / f"eval_{stem}.png",
                                 title=f"{s} / {name}: best seed, mean ± std over {ev.n_trajectories} references")
-    log(f"  {s}/{name}: r {summary['rms']['position_cm']['mean']:.3g} cm ({ev.info['wall_s']:.1f} s)")
+    log(f"  {s}/{name}: r {_num(summary['rms']['position_cm']['mean'], '.3g')} cm ({ev.info['wall_s']:.1f} s)")
     return {"kind": kind, "name": name, "source": source, "summary": summary, "plot": plot,
             "wall_s": ev.info["wall_s"]}
 
@@ -166,13 +175,17 @@ def _goals(results) -> list[str]:
         if full in by and ctrl is not None:
             r_f = by[full]["summary"]["rms"]["position_cm"]["mean"]
             r_c = ctrl["summary"]["rms"]["position_cm"]["mean"]
-            ok = r_f <= GOAL_RATIO * r_c
-            lines.append(f"- {system_name}: `{full}` position RMS {r_f:.2f} cm vs `{ctrl['name']}` {r_c:.2f} cm "
-                         f"(ratio {r_f / r_c:.2f}; goal ≤ {GOAL_RATIO}): **{'met' if ok else 'NOT met'}**.")
+            if _finite(r_f) and _finite(r_c):
+                ok = r_f <= GOAL_RATIO * r_c
+                ratio = f"ratio {r_f / r_c:.2f}"
+            else:  # a diverged full reduction never meets it; against a diverged controller it does
+                ok, ratio = not _finite(r_c) and _finite(r_f), "ratio undefined"
+            lines.append(f"- {system_name}: `{full}` position RMS {_num(r_f, '.2f')} cm vs `{ctrl['name']}` "
+                         f"{_num(r_c, '.2f')} cm ({ratio}; goal ≤ {GOAL_RATIO}): **{'met' if ok else 'NOT met'}**.")
         if system_name == "particle" and "tr3xr3" in by:
             r = by["tr3xr3"]["summary"]["rms"]["position_cm"]["mean"]
-            lines.append(f"- particle `tr3xr3` position RMS {r:.2f} cm (goal ≤ {GOAL_PARTICLE_CM} cm, paper 8.3 cm): "
-                         f"**{'met' if r <= GOAL_PARTICLE_CM else 'NOT met'}**.")
+            lines.append(f"- particle `tr3xr3` position RMS {_num(r, '.2f')} cm (goal ≤ {GOAL_PARTICLE_CM} cm, paper "
+                         f"8.3 cm): **{'met' if _ranked(r) <= GOAL_PARTICLE_CM else 'NOT met'}**.")
             proto = by["tr3xr3"]["summary"]["protocol"]
             from .bounds import particle_position_bound
 
@@ -180,9 +193,10 @@ def _goals(results) -> list[str]:
             b = particle_position_bound(by["tr3xr3"]["summary"]["trajectories"], proto.get("reference_seed", 0),
                                         proto["duration_s"], horizon=10.0, initial_scale=scale)
             ini = system.profile.initial
+            factor = f"{r / b['position_cm']:.2f}× it" if _finite(r) else f"{NON_FINITE}, not comparable with it"
             lines.append(f"  The exact optimal-control lower bound for these references and initial states "
                          f"(|u_i| ≤ {b['u_max']:g} N; eqtrack_ros/bounds.py) is {b['position_cm']:.2f} cm: no controller "
-                         f"can do better under this protocol, and `tr3xr3` is {r / b['position_cm']:.2f}× it. The initial "
+                         f"can do better under this protocol, and `tr3xr3` is {factor}. The initial "
                          f"offsets (σ {scale * ini.position_offset_std:g} m, {scale * ini.velocity_offset_std:g} m/s "
                          f"per axis) dominate the full-horizon RMS.")
         for r in rows:
@@ -208,7 +222,7 @@ def _comparisons(results) -> list[str]:
                     continue
                 ours, theirs = r["summary"]["rms"][k]["mean"], p[i][0]
                 word = "better" if _ranked(ours) < theirs else "worse"
-                shown = f"{ours:.3g}" if math.isfinite(ours) else NON_FINITE
+                shown = _num(ours, ".3g")
                 parts.append(f"{names[i]} {shown} vs {theirs:.3g} ({word})")
             div = r["summary"]["diverged"]
             note = (f" Diverged (position error beyond the termination bound) on {div} of "
@@ -264,8 +278,11 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
                 L.append(f"| {s} | {r['name']} | — | | | | | {r['missing']} |")
                 continue
             agg = r["summary"]["rms_settled"]
-            L.append(f"| {s} | {r['name']} | " + " | ".join(_cell(agg, k, significant=True) for k in FIELDS)
-                     + f" | {r['summary']['diverged']} | {r['source']} |")
+            if r["summary"]["protocol"].get("settled_samples", 1) == 0:  # rollouts shorter than the window
+                cells = " | ".join("no samples" if k in agg else "-" for k in FIELDS)
+            else:
+                cells = " | ".join(_cell(agg, k, significant=True) for k in FIELDS)
+            L.append(f"| {s} | {r['name']} | {cells} | {r['summary']['diverged']} | {r['source']} |")
     L += ["", "## Goals (issue 4)", ""] + _goals(results)
     L += ["", "## Ours vs the paper, plainly (full-horizon means)", ""] + (_comparisons(results) or ["- no policy rows yet."])
     L += ["", "Protocol differences from the paper (why the numbers are not like for like):",
@@ -291,7 +308,9 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
         L.append("")
     text = "\n".join(L) + "\n"
     out.write_text(text)
-    (figures / "report.json").write_text(json.dumps(
-        {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": _rel(r["plot"])} if "plot" in r else {})
-             for r in rows] for s, (_, rows) in results.items()}, indent=2, default=str) + "\n")
+    rows_json = {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": _rel(r["plot"])} if "plot" in r else {})
+                     for r in rows] for s, (_, rows) in results.items()}
+    # strict JSON: non-finite numbers as null (what the per-row summaries already hold)
+    (figures / "report.json").write_text(json.dumps(evaluate.json_safe(rows_json), indent=2, default=str,
+                                                    allow_nan=False) + "\n")
     return text

@@ -104,9 +104,18 @@ def test_stacked_seeds_equal_each_policys_own_controller(tmp_path):
 SCHEMA_FIELDS = {"mean", "std"}
 
 
+def _strict_json(path):
+    """Parse JSON, refusing the non-standard NaN / Infinity tokens."""
+    def refuse(token):
+        raise ValueError(f"{path}: non-standard JSON constant {token}")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
 def _check_schema(out, system, seeds, n):
-    assert {"system", "controller", "trajectories", "seeds", "rms", "rms_settled"} <= set(out)
+    assert {"system", "controller", "trajectories", "seeds", "rms", "rms_settled", "diverged"} <= set(out)
     assert out["system"] == system and out["trajectories"] == n and out["seeds"] == seeds
+    assert isinstance(out["diverged"], int) and 0 <= out["diverged"] <= n * seeds
     want = {"position_cm", "velocity_cm_s"} | (set() if system == "particle" else {"rotation_rad", "angular_velocity_rad_s"})
     for key in ("rms", "rms_settled"):
         assert set(out[key]) == want
@@ -118,7 +127,7 @@ def test_cli_evaluate_json_schema(tmp_path):
     js = tmp_path / "pd.json"
     assert main(["evaluate", "--system", "particle", "--controller", "pd", "--trajectories", "3", "--duration", "12",
                  "--json", str(js), "--plots", str(tmp_path / "plots")]) == 0
-    out = json.loads(js.read_text())
+    out = _strict_json(js)
     _check_schema(out, "particle", 1, 3)
     assert out["controller"] == "pd" and out["rms"]["position_cm"]["std"] == 0.0
     assert (tmp_path / "plots" / "particle_pd.png").stat().st_size > 1000
@@ -138,6 +147,89 @@ def test_cli_evaluate_json_schema(tmp_path):
                  "--trajectories", "2", "--duration", "12"]) == 2
 
 
+def test_cli_evaluate_json_schema_rigid_body(tmp_path):
+    """A rigid body's JSON carries the rotation fields too (full horizon and settled, per seed)."""
+    js = tmp_path / "astrobee.json"
+    assert main(["evaluate", "--system", "astrobee", "--controller", "geometric", "--trajectories", "2",
+                 "--duration", "12", "--json", str(js)]) == 0
+    out = _strict_json(js)
+    _check_schema(out, "astrobee", 1, 2)
+    assert out["controller"] == "geometric" and out["diverged"] == 0
+    assert set(out["per_seed"]["rms"]) == set(out["per_seed"]["rms_settled"]) == set(evaluate.FIELDS)
+    assert out["rms"]["rotation_rad"]["mean"] > out["rms_settled"]["rotation_rad"]["mean"] > 0  # offset corrected
+    assert out["protocol"]["settled_samples"] == round(2.0 / make_system("astrobee").dt)
+
+
+def _cli_error(capsys, argv):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err
+
+
+@pytest.mark.parametrize("case", ["malformed", "infeasible", "missing"])
+def test_cli_evaluate_bad_reference_file(tmp_path, capsys, case):
+    """A bad --reference-file is a one-line error naming the file (and line:column), exit status 2."""
+    path = tmp_path / "f.csv"
+    if case == "malformed":
+        path.write_text("t,x,y,z\n0,0,0,0\n0.5,0,abc,0\n")
+        want = f"eqtrack evaluate: error: {path}:3:3 (y): cannot parse 'abc' as a number"
+    elif case == "infeasible":  # x = 2 sin(t): 2 N against the particle's 1 N
+        path.write_text("t,x,y,z\n" + "\n".join(f"{t:.2f},{2 * np.sin(t):.9f},0,0" for t in np.arange(0, 6, 0.05)))
+        want = f"eqtrack evaluate: error: {path}: infeasible for particle: at t = "
+    else:
+        want = f"eqtrack evaluate: error: {path}: reference file not found"
+    err = _cli_error(capsys, ["evaluate", "--system", "particle", "--controller", "pd", "--trajectories", "1",
+                              "--duration", "5", "--reference-file", str(path)])
+    assert err.startswith(want), err
+
+
+def _nan_controller(system):
+    from eqtrack_ros.control import Controller
+
+    return Controller(name="nan", system=system, command=lambda s: jnp.full((system.action_dim,), jnp.nan))
+
+
+def test_diverged_rollouts_give_strict_json_with_nulls(tmp_path):
+    """A controller whose state blows up (NaN errors) on a reference shorter than the settling window: the JSON
+    holds null for every non-finite value and for the empty settled window, counts the diverged rollouts,
+    and parses strictly; no numpy warning is raised on the way."""
+    import warnings
+
+    s = make_system("particle")
+    ev = evaluate.evaluate_controller(_nan_controller(s), n=2, duration=2.0, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.all(np.isnan(ev.seed_rms(settled=True)["position_cm"]))
+        out = evaluate.write_json(ev, tmp_path / "nan.json")
+    back = _strict_json(tmp_path / "nan.json")
+    assert back == out
+    assert back["diverged"] == 2
+    assert back["rms"]["position_cm"] == {"mean": None, "std": None}
+    assert back["rms_settled"]["velocity_cm_s"] == {"mean": None, "std": None}
+    assert back["per_seed"]["rms"]["position_cm"] == [None]
+    assert back["protocol"]["settled_samples"] == 0
+    # a finite controller on the same short reference: finite full-horizon RMS, null settled RMS
+    from eqtrack_ros.controllers import make_controller
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        short = evaluate.evaluate_controller(make_controller(s, "pd"), n=2, duration=2.0, seed=0).summary()
+    assert short["diverged"] == 0 and short["rms"]["position_cm"]["mean"] > 0
+    assert short["rms_settled"]["position_cm"] == {"mean": None, "std": None}
+
+
+def test_cli_prints_diverged_and_short_runs(tmp_path, capsys, monkeypatch):
+    """The CLI summary of a diverged controller says so instead of crashing on null."""
+    from eqtrack_ros import controllers
+
+    monkeypatch.setattr(controllers, "make_controller", lambda system, name: _nan_controller(system))
+    assert main(["evaluate", "--system", "particle", "--controller", "nan", "--trajectories", "2", "--duration", "2",
+                 "--json", str(tmp_path / "n.json")]) == 0
+    text = capsys.readouterr().out
+    assert "diverged 2" in text and "r [cm] diverged (non-finite)" in text and "none (the rollouts are shorter" in text
+
+
 def test_report_table(tmp_path):
     from eqtrack_ros.report import build_report
 
@@ -149,6 +241,9 @@ def test_report_table(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| particle | TR³×R³ |"))
     assert "2 × 2" in row
     assert (tmp_path / "fig" / "eval_particle_pd.png").is_file()
+    rows = _strict_json(tmp_path / "fig" / "report.json")["particle"]  # strict JSON
+    assert {r["name"] for r in rows} >= {"tr3xr3", "pd"}
+    _strict_json(tmp_path / "fig" / "particle_pd.json")
 
 
 def test_report_says_diverged_for_non_finite_errors():
@@ -174,6 +269,32 @@ def test_report_says_diverged_for_non_finite_errors():
     assert any("beats `baseline` on every metric: **NOT met" in g for g in report._goals(results))
     line = next(c for c in report._comparisons(results) if "Baseline" in c)
     assert f"r {report.NON_FINITE} vs 66.3 (worse)" in line and "60 of 60" in line
+    # the same rows read back from strict JSON (NaN written as null) give the same words
+    rows[:] = json.loads(json.dumps(evaluate.json_safe(rows), allow_nan=False))
+    assert rows[0]["summary"]["rms"]["position_cm"]["mean"] is None
+    assert report._cell(rows[0]["summary"]["rms"], "position_cm") == report.NON_FINITE
+    assert any("beats `baseline` on every metric: **NOT met" in g for g in report._goals(results))
+    rows[1]["summary"]["rms"]["position_cm"]["mean"] = 3.5
+    assert any("beats `baseline` on every metric: **met**" in g for g in report._goals(results))
+    line = next(c for c in report._comparisons(results) if "Baseline" in c)
+    assert f"r {report.NON_FINITE} vs 66.3 (worse)" in line and "60 of 60" in line
+
+
+def test_report_goals_with_a_diverged_particle_policy():
+    """_goals on null means read back from JSON: the particle goals and the controller ratio do not crash."""
+    from eqtrack_ros import report
+
+    def row(kind, name, value):
+        agg = {k: {"mean": value, "std": None if value is None else 0.0} for k in ("position_cm", "velocity_cm_s")}
+        return {"kind": kind, "name": name, "source": "-", "wall_s": 1.0,
+                "summary": {"rms": agg, "diverged": 2 if value is None else 0, "trajectories": 2, "seeds": 1,
+                            "protocol": {"duration_s": 12.0, "reference_seed": 0, "initial_scale": 1.0}}}
+
+    rows = [row("variant", "tr3xr3", None), row("variant", "baseline", 50.0), row("controller", "pd", 8.0)]
+    goals = report._goals({"particle": (make_system("particle"), rows)})
+    text = "\n".join(goals)
+    assert f"`tr3xr3` position RMS {report.NON_FINITE} cm vs `pd` 8.00 cm (ratio undefined" in text
+    assert "goal ≤ 2.8 cm, paper 8.3 cm): **NOT met**" in text and "not comparable" in text
 
 
 def test_particle_lower_bound_is_below_every_controller():

@@ -127,6 +127,17 @@ def _missing_array(arrays):
     del arrays["actor.log_std"]
 
 
+def _string_array(arrays):
+    arrays["obs_norm.var"] = np.array(["1.0"] * arrays["obs_norm.var"].shape[0])
+
+
+def _int_array(arrays):
+    arrays["actor.0.b"] = np.zeros(arrays["actor.0.b"].shape, np.int64)
+
+
+_CLIP = ["observation", "normalisation", "clip"]
+
+
 MALFORMED = {
     "missing json": (lambda p: p.unlink(), "metadata file not found"),
     "missing npz": (lambda p: p.with_suffix(".npz").unlink(), "weights file not found"),
@@ -148,6 +159,22 @@ MALFORMED = {
     "nan weight": (lambda p: _edit_npz(p, _nan_weight), "non-finite values in 'actor.1.w'"),
     "inf normalisation": (lambda p: _edit_npz(p, _inf_norm), "non-finite values in 'obs_norm.mean'"),
     "corrupt npz": (lambda p: p.with_suffix(".npz").write_bytes(b"garbage"), "cannot read weights"),
+    "normalisation not an object": (lambda p: _edit_json(p, _set(["observation", "normalisation"], "running")),
+                                    "observation.normalisation must be an object"),
+    "normalisation kind": (lambda p: _edit_json(p, _set(["observation", "normalisation", "kind"], "whiten")),
+                           "unknown observation.normalisation.kind 'whiten'"),
+    "nan clip": (lambda p: _edit_json(p, _set(_CLIP, float("nan"))), "clip must be a finite positive number, got nan"),
+    "inf clip": (lambda p: _edit_json(p, _set(_CLIP, float("inf"))), "clip must be a finite positive number"),
+    "negative clip": (lambda p: _edit_json(p, _set(_CLIP, -1.0)), "clip must be a finite positive number, got -1.0"),
+    "zero clip": (lambda p: _edit_json(p, _set(_CLIP, 0)), "clip must be a finite positive number, got 0"),
+    "string clip": (lambda p: _edit_json(p, _set(_CLIP, "10")), "clip must be a finite positive number, got '10'"),
+    "bool clip": (lambda p: _edit_json(p, _set(_CLIP, True)), "clip must be a finite positive number, got True"),
+    "string dtype array": (lambda p: _edit_npz(p, _string_array), "'obs_norm.var' has dtype <U3, expected a float"),
+    "integer dtype array": (lambda p: _edit_npz(p, _int_array), "'actor.0.b' has dtype int64, expected a float"),
+    "non-string system": (lambda p: _edit_json(p, _set(["system"], ["particle"])), "'system' must be a string"),
+    "non-string variant": (lambda p: _edit_json(p, _set(["variant"], {"name": "tr3xr3"})), "'variant' must be a string"),
+    # anything else malformed (here: a layout that is not a list of pairs) is still a PolicyError naming the file
+    "layout not a list": (lambda p: _edit_json(p, _set(["observation", "layout"], 6)), "malformed policy: TypeError"),
 }
 
 
@@ -161,6 +188,35 @@ def test_malformed_policy_rejected(tmp_path, case):
         load_policy(path)
     assert str(tmp_path / "p") in str(exc.value)  # names the file
     assert isinstance(exc.value, ValueError)
+
+
+def test_old_file_without_normalisation_field_loads(tmp_path):
+    """Files written before observation.normalisation existed (or without its clip) mean running_mean_std, clip 10."""
+    path, _ = write(tmp_path)
+    _edit_json(path, lambda m: m["observation"].pop("normalisation"))
+    p = load_policy(path)
+    assert p.obs_normalisation == "running_mean_std" and p.obs_clip == 10.0
+    _edit_json(path, _set(["observation", "normalisation"], {"kind": "running_mean_std"}))
+    assert load_policy(path).obs_clip == 10.0
+    _edit_json(path, _set(["observation", "normalisation"], {"kind": "running_mean_std", "clip": 5, "eps": 1e-8}))
+    assert load_policy(path).obs_clip == 5.0
+
+
+def test_normalisation_none_feeds_raw_observations(tmp_path):
+    """kind "none": the actor sees the raw observation, neither normalised nor clipped (jax and numpy alike)."""
+    path, (layers, _, mean, var) = write(tmp_path, normalisation="none")
+    meta = json.loads(path.read_text())
+    assert meta["observation"]["normalisation"] == {"kind": "none"}
+    p = load_policy(path)
+    assert p.obs_normalisation == "none" and p.obs_clip is None
+    obs = np.random.default_rng(2).normal(scale=50.0, size=(64, p.obs_size)).astype(np.float32)  # >> any clip
+    want = pol.mlp(np, [(np.float32(w), np.float32(b)) for w, b in layers], obs)
+    np.testing.assert_allclose(p.act_numpy(obs), want, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(jax.jit(jax.vmap(p.mean_action))(obs)), want, rtol=1e-5, atol=1e-4)
+    normalised = pol.mlp(np, p.layers, pol.normalise_obs(np, obs, p.obs_mean, p.obs_var, np.float32(10.0)))
+    assert not np.allclose(normalised, want, atol=1e-3)  # the two kinds really differ on these inputs
+    with pytest.raises(PolicyError, match="unknown observation normalisation"):
+        write(tmp_path, name="q", normalisation="whiten")
 
 
 def test_profile_mismatch_with_running_system(tmp_path):

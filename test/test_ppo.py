@@ -218,6 +218,44 @@ def test_train_refuses_to_overwrite_a_previous_run(tmp_path, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["tr3"]  # tr3xr3 (trained first) was not started
 
 
+def test_unnormalised_training_exports_raw_observation_policy(tmp_path, monkeypatch):
+    """normalize_observations: false trains on raw, unclipped observations; the exported file says
+    normalisation "none" and gives the training-time actor's actions, also far outside ±obs_clip."""
+    from eqtrack_ros.policy import load_policy, mlp
+
+    captured = {}
+    real = ppo.train_seeds
+
+    def spy(*args, **kw):
+        rs, m = real(*args, **kw)
+        captured["rs"] = rs
+        return rs, m
+
+    monkeypatch.setattr(ppo, "train_seeds", spy)
+    c = tiny_config(normalize_observations=False, total_steps=16 * 8 * 2)
+    conf = _write_config(tmp_path / "raw.yaml", c)
+    _run_cli(["train", "--system", "particle", "--variant", "tr3xr3", "--seeds", "1", "--config", str(conf),
+              "--quiet", "--check-envs", "0", "--out", str(tmp_path / "run")])
+    p = load_policy(tmp_path / "run" / "seed_0.json")
+    assert p.metadata["observation"]["normalisation"] == {"kind": "none"}
+    assert p.obs_normalisation == "none" and p.obs_clip is None
+    actor = [(np.asarray(w[0]), np.asarray(b[0])) for w, b in captured["rs"].params["actor"]]  # seed 0's
+    obs = np.random.default_rng(0).normal(scale=5.0 * c.obs_clip, size=(128, p.obs_size)).astype(np.float32)
+    assert np.abs(obs).max() > 2 * c.obs_clip
+    trained = np.asarray(mlp(jnp, actor, jnp.asarray(obs), c.activation))  # training's norm() is the identity
+    np.testing.assert_allclose(p.act_numpy(obs), trained, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.vmap(p.mean_action)(obs)), trained, rtol=1e-5, atol=1e-6)
+    # with normalisation on, the export is running_mean_std with the config's clip (unchanged)
+    assert ppo.policy_normalisation(tiny_config()) == {"normalisation": "running_mean_std", "obs_clip": 10.0}
+
+
+def test_seed_sharding_warns_when_seeds_do_not_divide(monkeypatch):
+    cpu = jax.devices()[0]
+    monkeypatch.setattr(ppo.jax, "devices", lambda: [cpu, cpu])
+    with pytest.warns(RuntimeWarning, match="3 seed.*do not divide evenly over the 2 .*not sharded"):
+        assert ppo.seed_sharding(3) is None
+
+
 def test_config_rejects_unknown_keys(tmp_path):
     text = (ppo.CONFIG_DIR / "particle.yaml").read_text() + "\nlearning_rate: 0.1\n"
     (tmp_path / "bad.yaml").write_text(text)

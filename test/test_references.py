@@ -191,6 +191,85 @@ def test_malformed_csv_names_line_and_column(tmp_path, text, where, words):
     assert f"{p}{where}" in msg and words in msg, msg
 
 
+def _quat_rows(n=8, zero_at=None):
+    rows = []
+    for k in range(n):
+        q = "0,0,0,0" if k == zero_at else "0,0,0,1"
+        rows.append(f"{0.5 * k},{0.01 * k},0,0,{q}")
+    return "\n".join(rows)
+
+
+@pytest.mark.parametrize(
+    "system, text, where, words",
+    [
+        ("particle", "t,x,y,z,x\n" + _rows(cols=5), ":1:5", "column 'x' appears twice"),
+        ("astrobee", "t,x,y,z,yaw,qx,qy,qz,qw\n" + "\n".join(f"{k},0,0,0,0,0,0,0,1" for k in range(8)), ":1:5",
+         "give either yaw or a quaternion, not both"),
+        ("astrobee", "t,x,y,z,qx,qy,qz,qw\n" + _quat_rows(zero_at=2), ":4:5", "quaternion has zero norm"),
+        ("particle", "t,x,y,z,ax,ay,az\n" + _rows(cols=7), ":1:5", "accelerations need velocities vx, vy, vz"),
+        ("particle", "# five samples\nt,x,y,z\n" + _rows(5), ":7:1", "need at least 6 samples, got 5"),
+        ("particle", "", ":1:1", "empty file (no header line)"),
+        ("particle", "# only a comment\n\n", ":1:1", "empty file (no header line)"),
+    ],
+    ids=["duplicate column", "yaw and quaternion", "zero-norm quaternion", "accelerations without velocities",
+         "too few samples", "empty file", "comments only"],
+)
+def test_csv_error_branches_name_line_and_column(tmp_path, system, text, where, words):
+    p = _write(tmp_path, text)
+    with pytest.raises(rf.ReferenceFileError) as exc:
+        rf.load_reference_csv(make_system(system), p)
+    msg = str(exc.value)
+    assert f"{p}{where}: " in msg and words in msg, msg
+
+
+def test_unreadable_csv_is_a_reference_file_error(tmp_path):
+    """A missing file, a directory or a binary file: a ReferenceFileError (a ConfigError) naming the path."""
+    from eqtrack_ros.config import ConfigError
+
+    s = make_system("particle")
+    with pytest.raises(rf.ReferenceFileError, match=r"missing\.csv: reference file not found") as exc:
+        rf.load_reference_csv(s, tmp_path / "missing.csv")
+    assert isinstance(exc.value, ConfigError) and isinstance(exc.value, ValueError)
+    with pytest.raises(rf.ReferenceFileError, match="cannot read reference file"):
+        rf.load_reference_csv(s, tmp_path)
+    binary = tmp_path / "b.csv"
+    binary.write_bytes(b"t,x,y,z\n\xff\xfe\x00\x01\n")
+    with pytest.raises(rf.ReferenceFileError, match=r"b\.csv"):
+        rf.load_reference_csv(s, binary)
+    assert issubclass(rf.InfeasibleReferenceError, ConfigError)
+
+
+def _widened(name, scale):
+    """The shipped system with its reference position amplitudes x scale (some draws become infeasible)."""
+    s = make_system(name)
+    ref = s.profile.reference
+    amp = tuple(scale * a for a in ref.position_amplitude)
+    return type(s)(dataclasses.replace(s.profile, reference=dataclasses.replace(ref, position_amplitude=amp)))
+
+
+@pytest.mark.parametrize("system, discriminating",
+                         [(make_system("astrobee"), False), (make_system("quadrotor"), False),
+                          (_widened("astrobee", 2.5), True)],
+                         ids=["astrobee", "quadrotor", "astrobee-widened"])
+def test_lissajous_draw_does_not_depend_on_duration(system, discriminating):
+    """Draw 0 is the same reference for the ROS reference node's 60 s and evaluate's 100 s (feasibility is
+    checked over max(duration, 100 s)); compared on the first 60 s."""
+    times = jnp.arange(0.0, 60.0, 0.25)
+    a = rf.index(rf.lissajous_references(system, 1, seed=31, duration=60.0), 0)
+    b = rf.index(rf.lissajous_references(system, 1, seed=31, duration=100.0), 0)
+    xa, ua = jax.jit(jax.vmap(a.sample))(times)
+    xb, ub = jax.jit(jax.vmap(b.sample))(times)
+    np.testing.assert_array_equal(np.asarray(xa.r), np.asarray(xb.r))
+    np.testing.assert_array_equal(np.asarray(xa.R), np.asarray(xb.R))
+    np.testing.assert_array_equal(np.asarray(ua), np.asarray(ub))
+    if discriminating:
+        # with the shipped profiles every draw is feasible over 100 s (so no draw depends on the duration); the
+        # widened profile's candidate 0 of seed 31 is feasible on [0, 60] s but not on [0, 100] s: filtering
+        # over the duration asked for would have given two different references here
+        cand = rf.sample_lissajous(system, jax.random.fold_in(jax.random.PRNGKey(31), 0))
+        assert rf.check_feasibility(cand, 60.0).feasible and not rf.check_feasibility(cand, 100.0).feasible
+
+
 def test_particle_takes_no_attitude_column(tmp_path):
     p = _write(tmp_path, "t,x,y,z,yaw\n" + "\n".join(f"{k},0,0,0,0" for k in range(8)))
     with pytest.raises(rf.ReferenceFileError, match=r":1:5: the particle has no attitude"):

@@ -8,13 +8,22 @@ from pathlib import Path
 
 
 def _print_summary(out: dict) -> None:
-    from ..evaluate import FIELDS, LABELS
+    from ..evaluate import FIELDS, LABELS, finite
 
     present = [k for k in FIELDS if k in out["rms"]]
     print(f"{out['system']} / {out['controller']}: {out['trajectories']} trajectories x {out['seeds']} seed(s), "
           f"{out['protocol']['duration_s']:.0f} s, diverged {out['diverged']}")
     for label, key in (("full horizon", "rms"), (f"t >= {out['protocol']['settle_s']:g} s", "rms_settled")):
-        cells = ", ".join(f"{LABELS[k]} {out[key][k]['mean']:.4g} ± {out[key][k]['std']:.2g}" for k in present)
+        if key == "rms_settled" and not out["protocol"].get("settled_samples", 1):
+            print(f"  RMS {label}: none (the rollouts are shorter than {out['protocol']['settle_s']:g} s)")
+            continue
+
+        def cell(v):
+            if not finite(v["mean"]):
+                return "diverged (non-finite)"
+            return f"{v['mean']:.4g} ± {v['std']:.2g}" if finite(v["std"]) else f"{v['mean']:.4g}"
+
+        cells = ", ".join(f"{LABELS[k]} {cell(out[key][k])}" for k in present)
         print(f"  RMS {label}: {cells}")
 
 

@@ -277,7 +277,7 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
             "train_seconds_all_seeds": round(train_seconds, 1), "git_commit": commit,
             "config": cfg.to_dict(c),
         }
-        kw = dict(hidden=c.actor_hidden, activation=c.activation, obs_clip=c.obs_clip, training=training)
+        kw = dict(hidden=c.actor_hidden, activation=c.activation, training=training, **ppo.policy_normalisation(c))
         save_policy(out / f"seed_{seed}", env.system, env.variant, layers, log_std, mean, var, **kw)
         if i == best:
             save_policy(out / "policy", env.system, env.variant, layers, log_std, mean, var, **kw)

@@ -46,7 +46,7 @@ class Termination:
     max_position_error: float  # m
     max_velocity_error: float  # m/s (particle: |v - v_d|; rigid bodies: |v| and |v_d|)
     max_angular_speed: float  # rad/s (rigid bodies: |ω| and |ω_d|; unused for the particle)
-    penalty: float  # subtracted from the reward on termination, so ending early never pays
+    penalty: float  # subtracted on termination to make ending early costly; not always enough (README, Termination)
     episode_steps: int
 
 
