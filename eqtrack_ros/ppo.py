@@ -409,7 +409,9 @@ class SeedRunner:
         return jax.device_put(tree, self.sharding)
 
     def init(self, keys) -> RunnerState:
-        return self._init(self._shard(keys))
+        # on one device, then sharded: the same initial state whatever the device count (a sequential map
+        # over a sharded seed axis rounded differently)
+        return self._shard(self._init(keys))
 
     def run(self, rs: RunnerState, n: int):
         if n not in self._chunks:

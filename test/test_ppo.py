@@ -300,7 +300,10 @@ def test_two_devices_equal_one(tmp_path):
     assert int(results[1]["devices"]) == 1 and int(results[2]["devices"]) == 2
     for k in results[1]:
         if k != "devices":
-            np.testing.assert_allclose(results[2][k], results[1][k], rtol=1e-6, atol=1e-7, err_msg=k)
+            # the policy loss is a mean of O(1) clipped-surrogate terms that cancel to ~1e-3: its float32
+            # resolution is ~1e-7 absolute (summation order differs across devices), parameters ~1e-7 relative
+            atol = 1e-6 if k == "m_policy_loss" else 1e-7
+            np.testing.assert_allclose(results[2][k], results[1][k], rtol=1e-6, atol=atol, err_msg=k)
 
 
 def test_seed_init_matches_vmap_and_does_not_deadlock():
@@ -327,3 +330,20 @@ def test_seed_init_matches_vmap_and_does_not_deadlock():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "ok (5," in r.stdout
+
+
+def test_skip_done_resumes_an_interrupted_variant(tmp_path, capsys):
+    """`--all-variants --skip-done` continues a variant's interrupted identical run from its checkpoint
+    (even with --overwrite, as make_policies passes) — the same policy as an uninterrupted run."""
+    conf = _write_config(tmp_path / "tiny.yaml", tiny_config(total_steps=16 * 8 * 6))
+    one = ["train", "--system", "particle", "--variant", "tr3", "--seeds", "1", "--config", str(conf),
+           "--checkpoint-every", "2", "--quiet", "--check-envs", "0"]
+    _run_cli(one + ["--out", str(tmp_path / "full")])
+    _run_cli(one + ["--out", str(tmp_path / "all" / "tr3"), "--stop-after", "2"])
+    capsys.readouterr()
+    _run_cli(["train", "--system", "particle", "--all-variants", "--seeds", "1", "--config", str(conf), "--quiet",
+              "--check-envs", "0", "--out", str(tmp_path / "all"), "--skip-done", "--overwrite"])
+    assert "particle/tr3: resuming the interrupted identical run" in capsys.readouterr().out
+    with np.load(tmp_path / "full" / "policy.npz") as a, np.load(tmp_path / "all" / "tr3" / "policy.npz") as b:
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)

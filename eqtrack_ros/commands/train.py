@@ -375,8 +375,12 @@ def _cmd_train(args) -> int:
         variants = sorted(variant_names(args.system), key=lambda v: v != FULL_REDUCTION[args.system])
         finished = {v: _finished_run(out / v, args.system, v, seeds, steps, c) if args.skip_done else None
                     for v in variants}
+        # --skip-done also continues an interrupted identical run from its checkpoint (same result as an
+        # uninterrupted one) instead of replacing it
+        interrupted = {v: _interrupted_run(out / v, args.system, v, seeds, steps, c)
+                       if args.skip_done and finished[v] is None else None for v in variants}
         for v in variants:  # refuse before training anything, not after the first variants ran
-            if finished[v] is None:
+            if finished[v] is None and interrupted[v] is None:
                 refuse_previous_run(out / v, args.overwrite)
         summaries = {}
         for v in variants:
@@ -384,6 +388,12 @@ def _cmd_train(args) -> int:
             if done is not None:
                 print(f"{args.system}/{v}: reusing the finished identical run in {out / v}")
                 summaries[v] = done
+            elif interrupted[v] is not None:
+                meta = interrupted[v]
+                print(f"{args.system}/{v}: resuming the interrupted identical run in {out / v} "
+                      f"(update {meta.get('done_updates')} of {meta.get('num_updates')})")
+                summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, meta["chunk_updates"],
+                                         resume=True, progress=not args.quiet, check_envs=args.check_envs)
             else:
                 summaries[v] = train_one(args.system, v, seeds, steps, out / v, c, args.checkpoint_every,
                                          progress=not args.quiet, check_envs=args.check_envs,
@@ -406,19 +416,35 @@ def _cmd_train(args) -> int:
 
 def _finished_run(out: Path, system, variant, seeds, steps, c) -> dict | None:
     """run.json of a finished run with exactly these settings (same config and profile hash), else None."""
-    from ..systems import make_system
-
     try:
         s = json.loads((out / "run.json").read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    from .. import ppo
+    ok = all(s.get(k) == v for k, v in _identity(system, variant, seeds, steps, c).items()) \
+        and (out / "policy.json").is_file()
+    return s if ok else None
 
-    want = {"system": system, "variant": variant, "seeds": list(seeds), "steps": int(steps),
+
+def _identity(system, variant, seeds, steps, c) -> dict:
+    """What makes two runs the same run (also the fields checkpoint.json records)."""
+    from .. import ppo
+    from ..systems import make_system
+
+    return {"system": system, "variant": variant, "seeds": list(seeds), "steps": int(steps),
             "config_hash": cfg.stable_hash(ppo.replace(c, total_steps=int(steps))),
             "profile_hash": make_system(system).hash()}
-    ok = all(s.get(k) == v for k, v in want.items()) and (out / "policy.json").is_file()
-    return s if ok else None
+
+
+def _interrupted_run(out: Path, system, variant, seeds, steps, c) -> dict | None:
+    """checkpoint.json of an unfinished run with exactly these settings (to resume), else None."""
+    if (out / "run.json").is_file():
+        return None
+    try:
+        meta = json.loads((out / "checkpoint.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    ok = all(meta.get(k) == v for k, v in _identity(system, variant, seeds, steps, c).items())
+    return meta if ok and (out / "checkpoint.npz").is_file() else None
 
 
 def training_of(path: Path) -> dict:
@@ -456,7 +482,8 @@ def register(sub) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="replace a previous run found in the output directory (default: refuse)")
     p.add_argument("--skip-done", action="store_true",
-                   help="with --all-variants: reuse a variant's finished run with identical settings")
+                   help="with --all-variants: reuse a variant's finished run with identical settings, "
+                        "resume its interrupted one")
     p.add_argument("--check-envs", type=int, default=128,
                    help="envs of the deterministic check of the best policy after training (0: skip)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
