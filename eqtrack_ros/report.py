@@ -16,7 +16,7 @@ from pathlib import Path
 from . import evaluate
 from .controllers import DEFAULT_GAINS, controller_names, make_controller
 from .evaluate import FIELDS
-from .policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path
+from .policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path, update_metadata
 from .quotients import FULL_REDUCTION, variant_names
 from .systems import make_system, system_names
 
@@ -122,12 +122,40 @@ def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log)
             log(f"  {system_name}/{v}: {exc}")
             continue
         rows.append(_finish(ev, "variant", v, source, figures, log))
+        record_evaluation(ev, paths + [default_policy_path(system_name, v)])
     for c in controller_names(system_name):
         t0 = time.perf_counter()
         ev = evaluate.evaluate_controller(make_controller(system, c), n, duration, seed)
         ev.info["wall_s"] = time.perf_counter() - t0
         rows.append(_finish(ev, "controller", c, "analytic (controllers.py)", figures, log))
     return system, rows
+
+
+def record_evaluation(ev, paths) -> list[Path]:
+    """Write each evaluated seed's own result into the `evaluation` field of its policy file(s) (issue 3's
+    "evaluation summary once evaluated"): the protocol and that seed's RMS values, full and settled. A file
+    whose training seed was not part of `ev` (or that does not exist) is left alone."""
+    summary = ev.summary()
+    per = summary["per_seed"]
+    index = {s: i for i, s in enumerate(per["seeds"])}
+    protocol = {k: v for k, v in summary["protocol"].items() if k != "wall_s"}
+    written = []
+    for path in dict.fromkeys(Path(p) for p in paths):
+        path = path.with_suffix(".json")
+        if not path.is_file():
+            continue
+        seed = json.loads(path.read_text()).get("training", {}).get("seed")
+        i = index.get(str(seed))
+        if i is None:
+            continue
+        update_metadata(path, evaluation={
+            "command": "eqtrack report",
+            "trajectories": summary["trajectories"], "protocol": protocol,
+            "rms": {k: v[i] for k, v in per["rms"].items()},
+            "rms_settled": {k: v[i] for k, v in per["rms_settled"].items()},
+        })
+        written.append(path)
+    return written
 
 
 def _finish(ev, kind, name, source, figures: Path, log):

@@ -315,3 +315,28 @@ def test_particle_lower_bound_is_below_every_controller():
     # a longer horizon can only raise the bound, and the transient is over well before 8 s
     longer = particle_position_bound(n, seed=0, duration=duration, horizon=12.0, check=False)["position_cm"]
     assert bound <= longer <= bound * 1.001
+
+
+def test_report_records_each_seeds_evaluation_in_its_policy_file(tmp_path):
+    """eqtrack report writes every evaluated seed's own RMS values (and the protocol) into its policy file's
+    `evaluation` field, the default copy of a seed included; the files still load."""
+    import shutil
+
+    from eqtrack_ros.report import record_evaluation
+
+    s = make_system("particle")
+    out, paths = _fake_policies(tmp_path, 2)
+    default = out.parent / "tr3xr3.json"  # the shipped default: a copy of seed 1's files
+    shutil.copyfile(paths[1], default)
+    shutil.copyfile(paths[1].with_suffix(".npz"), default.with_suffix(".npz"))
+    ev = evaluate.evaluate_policies(s, paths, 2, 3.0, 0)
+    written = record_evaluation(ev, paths + [default])
+    assert written == [p.with_suffix(".json") for p in paths] + [default]
+    per = ev.summary()["per_seed"]
+    for path, i in ((paths[0], 0), (paths[1], 1), (default, 1)):
+        e = load_policy(path, s).metadata["evaluation"]
+        assert e["command"] == "eqtrack report" and e["trajectories"] == 2
+        assert e["rms"]["position_cm"] == per["rms"]["position_cm"][i]
+        assert e["rms_settled"]["position_cm"] == per["rms_settled"]["position_cm"][i]  # None: < 10 s
+        assert e["protocol"]["duration_s"] == pytest.approx(3.0)
+    assert per["rms"]["position_cm"][0] != per["rms"]["position_cm"][1]
