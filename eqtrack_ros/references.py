@@ -48,8 +48,10 @@ header naming the columns (any order); every later line is one sample:
 
 The particle takes no attitude columns. Without velocities the position is fitted by a quintic smoothing
 spline (scipy splrep, k = 5, s = smoothing * n with `smoothing` in m^2 per sample, default 1e-10, i.e.
-(10 um)^2: effectively interpolating a planned trajectory) whose derivatives up to snap are continuous; with velocities (and accelerations) a
-piecewise Hermite polynomial (cubic, or quintic with accelerations) matches them exactly at the samples.
+(10 um)^2: effectively interpolating a planned trajectory) whose derivatives up to snap are continuous; with
+velocities (and accelerations) a piecewise Hermite polynomial of degree 9 matches position, velocity (and
+acceleration) exactly at the samples, its other derivatives up to snap taken from that spline fitted to the
+highest given derivative, so it is C^4 as well (the quadrotor's flatness map needs snap).
 Attitude columns are always fitted by the quintic spline (quaternions sign-aligned first, renormalised
 when evaluated; yaw unwrapped). A malformed file raises `ReferenceFileError` naming the line and column;
 an infeasible one (u_d outside the actuator limits) raises `InfeasibleReferenceError` saying at which time
@@ -533,6 +535,17 @@ def _hermite(t, derivs):
     return PiecewisePolynomial(jnp.asarray(pp.x, jnp.float32), jnp.asarray(pp.c, jnp.float32))
 
 
+def _derivatives_to_snap(t, given, smoothing):
+    """[r, v(, a)] given at the samples -> [r, v, a, jerk, snap]: the missing ones are the derivatives of a
+    quintic smoothing spline through the highest given derivative. A Hermite polynomial through all five
+    (degree 9) matches the file's values exactly and is C^4, so the quadrotor's flatness map (which needs
+    up to snap) gets a continuous attitude, body rate and angular acceleration."""
+    from scipy.interpolate import splev, splrep
+
+    tck = splrep(t, given[-1], k=5, s=smoothing * len(t))
+    return list(given) + [splev(t, tck, der=d) for d in range(1, 6 - len(given))]
+
+
 def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bool = True) -> Reference:
     """Read a planned trajectory (module docstring: format) into a Reference; checks feasibility by default."""
     path = Path(path)
@@ -573,8 +586,8 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
     for i, name in enumerate(_POS):
         y = data[:, col[name]]
         if has_v:
-            derivs = [y, data[:, col[_VEL[i]]]] + ([data[:, col[_ACC[i]]]] if has_a else [])
-            parts.append(_hermite(t, derivs))
+            parts.append(_hermite(t, _derivatives_to_snap(t, [y, data[:, col[_VEL[i]]]]
+                                                          + ([data[:, col[_ACC[i]]]] if has_a else []), smoothing)))
         else:
             parts.append(_spline(t, y, smoothing))
     position = StackedCurve(tuple(parts))

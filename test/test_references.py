@@ -378,3 +378,26 @@ def test_sampled_reference_rotation_is_the_geodesic():
     np.testing.assert_allclose(u, make_system("quadrotor").hover_thrust, rtol=1e-5)  # hover feedforward
     with pytest.raises(ValueError, match="not after"):
         rf.SampledReference.from_arrays(s, [0.0, 1.0, 1.0], np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("columns", ["v", "va"])
+def test_sparse_quadrotor_csv_with_velocities_is_smooth_across_samples(tmp_path, refs, columns):
+    """A planner's 1 s samples with velocities (and accelerations): the Hermite fit is C^4, so the flatness
+    map's ω_d and the rotor thrusts u_d are continuous across a sample (the former cubic Hermite through
+    r, v made the acceleration jump there: u_d jumped — the "v" case fails with it)."""
+    s = make_system("quadrotor")
+    full = tmp_path / "full.csv"
+    rf.save_reference_csv(refs["quadrotor"], full, np.arange(0.0, 12.0, 1.0))
+    text = full.read_text().splitlines()
+    header = text[1].split(",")
+    keep = [i for i, h in enumerate(header) if not h.startswith("a") or columns == "va"]
+    sparse = tmp_path / "sparse.csv"
+    sparse.write_text("\n".join(",".join(line.split(",")[i] for i in keep) for line in text[1:]) + "\n")
+    back = rf.load_reference_csv(s, sparse, check=False)
+    for knot in (3.0, 6.0):
+        (xa, ua), (xb, ub) = SAMPLE(back, knot - 1e-3), SAMPLE(back, knot + 1e-3)
+        np.testing.assert_allclose(xb.w, xa.w, atol=2e-3)  # ω_d [rad/s]
+        np.testing.assert_allclose(ub, ua, atol=2e-3)  # rotor thrusts [N]
+    x0, _ = SAMPLE(refs["quadrotor"], 5.0)
+    x1, _ = SAMPLE(back, 5.0)
+    np.testing.assert_allclose(x1.r, x0.r, atol=1e-6 + 1e-6 * np.abs(x0.r).max())  # a sample: exact
