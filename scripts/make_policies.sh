@@ -23,7 +23,7 @@ SEEDS=${SEEDS:-5}
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
-  [quadrotor]=${QUADROTOR_SEEDS:-$SEEDS}
+  [quadrotor]=${QUADROTOR_SEEDS:-3}  # 8 M steps x 2 variants per seed: ~15 min per seed here
 )
 declare -A PER_PROCESS=([particle]=1 [astrobee]=1 [quadrotor]=1)
 RUNS=${RUNS:-runs/policies}

@@ -15,15 +15,15 @@ pytestmark = pytest.mark.slow
 DURATION = 30.0
 MARGIN = 1.5
 # measured position RMS [cm] of the shipped policies in this flight (seed 0, offset 0.2 -0.2 0.1 m)
-MEASURED_POSITION_CM = {"particle": {"rms": 5.23, "rms_settled": 0.0574},
-                        "astrobee": {"rms": 6.92, "rms_settled": 0.617},
-                        "quadrotor": {"rms": 3.84, "rms_settled": 1.04}}
+MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
+                        "astrobee": {"rms": 6.89, "rms_settled": 0.388},
+                        "quadrotor": {"rms": 3.61, "rms_settled": 0.277}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
 SYSTEMS = list(MEASURED_POSITION_CM)
 # measured position RMS [cm] of the shipped particle policy on test_reference_file_flight's circle
-REFERENCE_FILE_POSITION_CM = {"rms": 8.00, "rms_settled": 0.0592}
+REFERENCE_FILE_POSITION_CM = {"rms": 7.57, "rms_settled": 0.188}
 
 
 @pytest.fixture(scope="module")
