@@ -329,3 +329,31 @@ def test_shipped_config_flies_the_three_nodes(tmp_path):
     tau = np.array([o.stamp for o in flight.odometry]) - flight.reference.start
     inside = (tau >= flight.reference.times[0]) & (tau <= flight.reference.times[-1])
     assert len(flight.odometry) >= 40 and inside.all(), (tau[:3], outs["sim"])
+
+
+def test_sigterm_mid_flight_leaves_a_finalised_bag(tmp_path):
+    """SIGTERM to closed_loop during a realtime flight: it stops the four processes and the recorder
+    finalises its bag (metadata.yaml, readable, odometry and commands in it). (With the recorder stopped
+    after the sim and tracker it intermittently did not — an empty .mcap — see closed_loop.STOP_ORDER.)"""
+    import signal
+    import subprocess
+    import time
+
+    from eqtrack_ros.ros.bag import read_flight
+    from ros_testing import BIN
+
+    bag = tmp_path / "bag"
+    proc = subprocess.Popen([str(BIN / "closed_loop"), "--system", "particle", "--controller", "pd", "--realtime",
+                             "--duration", "60", "--bag", str(bag)], env=ros_env(), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    sim_log = tmp_path / "bag.logs" / "sim.log"
+    while time.monotonic() < deadline and "starting at" not in (sim_log.read_text() if sim_log.exists() else ""):
+        time.sleep(0.2)
+    time.sleep(3.0)  # a few seconds of flight
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode != 0, out
+    assert (bag / "metadata.yaml").is_file(), err[-3000:]
+    flight = read_flight(bag)
+    assert len(flight.odometry) > 20 and flight.counts.get("/cmd_wrench", 0) > 20, flight.counts

@@ -86,9 +86,12 @@ def stop_process(proc: subprocess.Popen, timeout: float = 15.0):
     return proc.returncode
 
 
-# Producers before consumers: the sim first (no more odometry, so no more commands), the recorder last, so
-# an interrupted flight's bag holds everything the other processes published up to their exit.
-STOP_ORDER = ("sim", "tracker", "reference", "recorder")
+# The recorder is stopped first. Stopping it after the sim and tracker (so that an interrupted flight's bag
+# would hold everything they published) was tried on 2026-12-16: the recorder then missed rclpy's SIGINT
+# shutdown — killed after 15 s in 2 of ~40 CI flights, and every time in a SIGTERMed realtime flight, with
+# an empty, unfinalised bag. Cause not isolated; so an interrupted flight's bag ends when the recorder
+# stopped (the last fraction of a second the other processes ran is not in it).
+STOP_ORDER = ("recorder", "reference", "tracker", "sim")
 
 
 def stop_all(procs: dict, timeout: float = 15.0) -> dict:
