@@ -311,7 +311,11 @@ def test_shipped_config_flies_the_three_nodes(tmp_path):
     bag, stats = tmp_path / "bag", tmp_path / "sim_stats.json"
     common = ["--ros-args", "--params-file", str(REPO / "config" / "particle.yaml"), "-p", "duration:=3.0"]
     extra = {"tracker": ["-p", "controller:=pd", "-p", f"log_bag:={bag}"], "reference": [],
-             "sim": ["-p", f"stats_file:={stats}"]}
+             # the first step waits until the tracker holds the reference and its log_bag recorder is matched
+             # on odom and the commands (as closed_loop does): else a fast 3 s lockstep flight could end before
+             # that recorder had the latched reference (seen once in a CI check)
+             "sim": ["-p", f"stats_file:={stats}", "-p", "wait_for_tracker:=true", "-p", "min_subscribers:=2",
+                     "-p", "min_command_subscribers:=2"]}
     procs = {name: subprocess.Popen([str(BIN / name), *common, *args], env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
              for name, args in extra.items()}
