@@ -399,7 +399,7 @@ class SeedRunner:
         # jaxlib's LAPACK kernels with ParallelBatchMap on XLA:CPU's intra-op pool, and two of them at once
         # on a 2-thread pool each waited for the other's sub-tasks forever (5 particle, 2 Astrobee or 3
         # quadrotor seeds deadlocked; gdb: both pool threads in QrFactorization/OrthogonalQr). The values
-        # equal vmap's up to float32 rounding (test_ppo); only the init is sequential, training stays vmapped.
+        # equal each seed's unbatched init (test_ppo); only the init is sequential, training stays vmapped.
         self._init = jax.jit(lambda keys: jax.lax.map(trainer.init, keys))
         self._chunks: dict[int, Callable] = {}
 

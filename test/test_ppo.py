@@ -307,8 +307,8 @@ def test_two_devices_equal_one(tmp_path):
 
 
 def test_seed_init_matches_vmap_and_does_not_deadlock():
-    """SeedRunner.init initialises seeds sequentially (lax.map): the same parameters as a vmapped init up to
-    float32 rounding, and 5 particle seeds finish — the vmapped orthogonal init's batched QR deadlocked
+    """SeedRunner.init initialises seeds sequentially (lax.map): each seed's parameters are its own unbatched
+    init's (up to float32 rounding), and 5 particle seeds finish — the vmapped orthogonal init's batched QR deadlocked
     XLA:CPU's 2-thread intra-op pool (run in a subprocess with a timeout, so a regression fails, not hangs)."""
     import subprocess
     import sys
@@ -322,9 +322,10 @@ def test_seed_init_matches_vmap_and_does_not_deadlock():
         tr = ppo.make_trainer(c, TrackingEnv("particle", "tr3xr3"), total_steps=c.batch_size * 2)
         keys = ppo.seed_keys(range(5))
         ours = ppo.SeedRunner(tr, 5).init(keys)
-        ref = jax.jit(jax.vmap(tr.init))(keys[:2])
-        a, b = ours.params["actor"][0][0][:2], ref.params["actor"][0][0]
-        assert np.allclose(np.asarray(a), np.asarray(b), atol=1e-6), float(np.max(np.abs(a - b)))
+        one = jax.jit(tr.init)  # a single seed's init, unbatched (a vmapped reference could itself hang)
+        for i in (0, 4):
+            a, b = ours.params["actor"][0][0][i], one(keys[i]).params["actor"][0][0]
+            assert np.allclose(np.asarray(a), np.asarray(b), atol=1e-6), float(np.max(np.abs(a - b)))
         print("ok", np.asarray(ours.params["log_std"]).shape)
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
