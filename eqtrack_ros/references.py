@@ -438,6 +438,12 @@ def check_feasibility(ref, duration: float | None = None, dt: float | None = Non
     start = float(getattr(ref, "start", 0.0))
     times = start + jnp.arange(0.0, duration + 1e-6, dt, dtype=jnp.float32)
     u = np.asarray(jax.jit(jax.vmap(ref.action))(times))
+    return feasibility_of(system, times, u)
+
+
+def feasibility_of(system, times, u) -> Feasibility:
+    """The worst limit violation (or smallest margin) of actions u (n, m) sampled at `times` (n,)."""
+    u = np.asarray(u)
     lo, hi = np.asarray(system.u_lower), np.asarray(system.u_upper)
     excess = np.maximum(u - hi, lo - u)
     k, c = np.unravel_index(int(np.argmax(excess)), excess.shape)

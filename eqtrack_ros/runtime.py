@@ -424,7 +424,7 @@ class TrackerCore:
     def _check_feasibility(self):
         """references.check_feasibility of the current reference (u_d every control period over its span),
         evaluated on the padded reference in fixed-size chunks: one compile per length bucket."""
-        from .references import Feasibility
+        from .references import feasibility_of
 
         ref, system = self.reference, self.system
         T = np.asarray(ref.times)
@@ -435,15 +435,7 @@ class TrackerCore:
             part = times[i:i + _FEASIBILITY_CHUNK]
             full = np.concatenate([part, np.full(_FEASIBILITY_CHUNK - len(part), part[-1], np.float32)])
             chunks.append(np.asarray(self._actions(self._padded, self._t0, full))[:len(part)])
-        u = np.concatenate(chunks)
-        lo, hi = np.asarray(system.u_lower), np.asarray(system.u_upper)
-        excess = np.maximum(u - hi, lo - u)
-        k, c = np.unravel_index(int(np.argmax(excess)), excess.shape)
-        value = float(u[k, c])
-        side = "upper" if value - hi[c] >= lo[c] - value else "lower"
-        limit = float(hi[c] if side == "upper" else lo[c])
-        e = float(excess[k, c])
-        return Feasibility(e <= 0.0, e, float(times[k]), system.action_labels[c], value, limit, side)
+        return feasibility_of(system, times, np.concatenate(chunks))
 
     def check_odometry(self, odom: Odometry) -> str | None:
         """The reject kind for an odometry sample, or None when it is good (a time reset is good)."""
