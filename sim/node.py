@@ -160,6 +160,7 @@ class SimNode(Node):
             self.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, RELIABLE)
         self.cmd_topic = "cmd_wrench"
         if self.system.name == "quadrotor":
+            self.mixer = np.asarray(self.system.mixer, np.float64)  # (4, 4) rotor thrusts -> (f_z, torque)
             self.cmd_topic = "cmd_rotor_thrusts"
             self.create_subscription(Float64MultiArray, "cmd_rotor_thrusts", self.on_rotors, RELIABLE)
         rtf = p["real_time_factor"]
@@ -355,10 +356,9 @@ class SimNode(Node):
         if self.wrench_answer is None:
             return
         stamp, torque, force = self.wrench_answer
-        mixer = np.asarray(self.system.mixer, np.float64)
         target = np.concatenate([[force[2]], torque])
         for i, u in enumerate(self.rotor_buffer):
-            if np.allclose(mixer @ u, target, atol=1e-4, rtol=1e-4):  # buffered thrusts are valid (on_rotors)
+            if np.allclose(self.mixer @ u, target, atol=1e-4, rtol=1e-4):  # buffered thrusts are valid (on_rotors)
                 del self.rotor_buffer[: i + 1]
                 self._latency(stamp)
                 if self._apply(u):

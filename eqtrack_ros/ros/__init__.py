@@ -22,6 +22,22 @@ def enable_compile_cache():
         pass
 
 
+def synchronous_dispatch():
+    """Run each jitted call to completion in the calling thread (jax_cpu_enable_async_dispatch off).
+
+    A node makes one small jitted call per message (the tracker's control step, the sim's integration) and
+    needs its result at once. With asynchronous CPU dispatch every such call hands the work to another
+    thread and waits for it: the in-process control step took 0.26 ms at p50 that way and 0.10 ms
+    synchronously (quadrotor policy; BENCHMARKS.md, ROS runtime). Only the node executables call this.
+    """
+    import jax
+
+    try:
+        jax.config.update("jax_cpu_enable_async_dispatch", False)
+    except Exception:  # a jax without this option: dispatch stays as it is
+        pass
+
+
 def make_executor(context=None):
     """The executor every node executable spins: rclpy's SingleThreadedExecutor.
 
@@ -68,6 +84,7 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     import rclpy
 
     enable_compile_cache()
+    synchronous_dispatch()
     rclpy.init(args=args)
     nodes = []
     try:
