@@ -730,6 +730,15 @@ class SampledReference:
             R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         tw = np.zeros((K, 6), np.float32) if twists is None else np.asarray(twists, np.float32).reshape(K, 6)
         tr = np.zeros((K, 6), np.float32) if twist_rates is None else np.asarray(twist_rates, np.float32).reshape(K, 6)
+        if system.name == "particle" and not np.allclose(R, np.eye(3), atol=1e-6):
+            # a point mass has no attitude: the points' body twist and rate in world (v = R v_b,
+            # a = R (v_b' + w x v_b)), R = I: the convention of from_reference and of the particle's state
+            w, vb, vb_dot = tw[:, :3], tw[:, 3:], tr[:, 3:]
+            v = np.einsum("kij,kj->ki", R, vb)
+            a = np.einsum("kij,kj->ki", R, vb_dot + np.cross(w, vb))
+            z = np.zeros((K, 3), np.float32)
+            tw, tr = np.concatenate([z, v], 1).astype(np.float32), np.concatenate([z, a], 1).astype(np.float32)
+            R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         if K == 1:  # hold the single point
             times = np.array([times[0], times[0] + 1.0])
             positions, R, tw, tr = (np.concatenate([a, a]) for a in (positions, R, tw, tr))

@@ -360,6 +360,7 @@ class SimNode(Node):
         for i, u in enumerate(self.rotor_buffer):
             if np.allclose(self.mixer @ u, target, atol=1e-4, rtol=1e-4):  # buffered thrusts are valid (on_rotors)
                 del self.rotor_buffer[: i + 1]
+                self.wrench_answer = None  # answered: a later matching rotor message must not step again
                 self._latency(stamp)
                 if self._apply(u):
                     self.advance()

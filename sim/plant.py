@@ -47,6 +47,7 @@ class Plant:
         # one compiled call per period: step, odometry arrays and a finiteness flag
         self._step = jax.jit(self._step_impl)
         self._odom = jax.jit(lambda x: self._observe(x))
+        self._perturb = jax.jit(lambda q, z: lie.rotation_to_quat(lie.quat_to_rotation(q) @ lie.so3_exp(z)))
         self._out = self._odom(x0)
         self._step(x0, jnp.zeros(system.action_dim, jnp.float32), jnp.zeros(3, jnp.float32))  # compile now
 
@@ -99,9 +100,8 @@ class Plant:
             v = v + sv * self.rng.standard_normal(3)
         if sw and self.system.name != "particle":
             w = w + sw * self.rng.standard_normal(3)
-        if sa and self.system.name != "particle":
-            R = np.asarray(lie.quat_to_rotation(q)) @ np.asarray(lie.so3_exp(sa * self.rng.standard_normal(3)))
-            q = np.asarray(lie.rotation_to_quat(R), np.float64)
+        if sa and self.system.name != "particle":  # q <- q · exp(sa z): one compiled call (eager jax: ≈ 8 ms)
+            q = np.asarray(self._perturb(q, sa * self.rng.standard_normal(3)), np.float64)
         return p, q, w, v
 
     def finite(self) -> bool:

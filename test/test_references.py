@@ -380,6 +380,27 @@ def test_sampled_reference_rotation_is_the_geodesic():
         rf.SampledReference.from_arrays(s, [0.0, 1.0, 1.0], np.zeros((3, 3)))
 
 
+def test_particle_points_with_a_heading_are_read_in_world():
+    """A point mass has no attitude: points carrying a heading (body twist, as on the wire) mean world motion.
+
+    A circle at 1 m/s flown with the heading along the velocity: body twist v_b = (1, 0, 0), yaw rate 1 rad/s,
+    v_b' = 0. In world the velocity is the tangent and the acceleration the centripetal one, and the
+    interpolated position moves with that velocity (it did not when the body twist was taken as world)."""
+    s = make_system("particle")
+    t = np.linspace(0.0, 2.0, 41)
+    pos = np.stack([np.sin(t), 1.0 - np.cos(t), np.zeros_like(t)], 1)  # unit circle, speed 1
+    R = np.stack([np.asarray(lie.rotz(jnp.float32(a))) for a in t])
+    twists = np.tile([0.0, 0.0, 1.0, 1.0, 0.0, 0.0], (len(t), 1))
+    sr = rf.SampledReference.from_arrays(s, t, pos, rotations=R, twists=twists, twist_rates=np.zeros((len(t), 6)))
+    for tau in (0.3, 1.1, 1.7):
+        x, xdot, _ = sr.derivatives(tau)
+        np.testing.assert_allclose(x.v, [np.cos(tau), np.sin(tau), 0.0], atol=2e-3)
+        np.testing.assert_allclose(xdot, [-np.sin(tau), np.cos(tau), 0.0], atol=2e-3)
+        h = 1e-2
+        dr = (np.asarray(sr.derivatives(tau + h)[0].r) - np.asarray(sr.derivatives(tau - h)[0].r)) / (2 * h)
+        np.testing.assert_allclose(dr, x.v, atol=5e-3)
+
+
 @pytest.mark.parametrize("columns", ["v", "va"])
 def test_sparse_quadrotor_csv_with_velocities_is_smooth_across_samples(tmp_path, refs, columns):
     """A planner's 1 s samples with velocities (and accelerations): the Hermite fit is C^4, so the flatness

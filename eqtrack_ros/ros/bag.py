@@ -13,6 +13,7 @@ flight into arrays with the runtime's conventions.
 
 from __future__ import annotations
 
+import functools
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +40,10 @@ def default_topics(system_name: str) -> list[tuple[str, str]]:
     return topics
 
 
+@functools.lru_cache(maxsize=1)
 def typestore():
+    """rosbags' Jazzy type store, built once per process: a store caches the CDR (de)serialisers it generates,
+    so a fresh one per message cost ≈ 9 ms per message (3 µs reused). Only the standard Jazzy types are in it."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
