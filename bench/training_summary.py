@@ -1,6 +1,6 @@
 """Tables for BENCHMARKS.md / README from the shipped policies (policies/<system>/).
 
-    .venv/bin/python bench/training_summary.py [--runs runs/policies]
+    .venv/bin/python bench/training_summary.py
 
 Per variant, from policies/<system>/summary.json (the equal-budget `eqtrack train --all-variants`
 run behind Fig. 1): env steps to the system's return threshold (mean ± std over seeds), final mean

@@ -18,7 +18,9 @@
     initial_offset: [0.2, -0.2, 0.1]
     noise_position_std: 0.0
     disturbance_force: [0.0, 0.0, 0.0]
-    # reference
+    wait_for_tracker: true      # first step once the tracker holds the reference (else the first odometry can
+                                # beat the reference to it); for a controller other than `tracker`, set false
+    # reference and sim: the Lissajous draw / the sim's noise seed; the reference's length / the flight's
     seed: 0
     duration: 30.0
     start_time: 0.0             # s on the odometry clock: the bundled sim's clock starts at 0. For a real

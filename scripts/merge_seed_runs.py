@@ -1,5 +1,5 @@
 """Merge `eqtrack train --all-variants` runs of one system that trained different seeds in separate
-processes (Astrobee: one seed per process, see make_policies.sh) into the shipped per-system files.
+processes (every system trains one seed per process, see make_policies.sh) into the shipped per-system files.
 
     python scripts/merge_seed_runs.py OUT_DIR RUN_DIR [RUN_DIR ...]
 

@@ -108,8 +108,10 @@ def register(sub) -> None:
     p = sub.add_parser("report", help="regenerate RESULTS.md: Table I (ours vs the paper), Fig. 1 panels, error plots")
     p.add_argument("--out", default="RESULTS.md")
     p.add_argument("--figures", default="results", help="where PNGs and per-row JSON go (default results/)")
-    p.add_argument("--runs", help="training output root with <system>/<variant>/seed_<k>.json (default: "
-                                  "policies/<system>/<variant>/ if present, else the shipped best-seed policy)")
+    p.add_argument("--runs", help="a root with <system>/<variant>/seed_<k>.json holding every seed (default: "
+                                  "policies/<system>/<variant>/ if present, else the shipped best-seed policy); "
+                                  "not make_policies' runs/policies, whose seeds are in <system>_seed<k>/ "
+                                  "directories (its policies/ copy gathers them)")
     p.add_argument("--system", action="append", help="only these systems (repeatable)")
     _common(p)
     p.set_defaults(func=_cmd_report)
