@@ -119,16 +119,6 @@ def se3_log(R, r):
     return jnp.concatenate([w, Vinv @ r])
 
 
-def pose_compose(R1, r1, R2, r2):
-    """(R1, r1) * (R2, r2)."""
-    return R1 @ R2, R1 @ r2 + r1
-
-
-def pose_inverse(R, r):
-    """(R, r)^{-1} = (R^T, -R^T r)."""
-    return R.T, -R.T @ r
-
-
 def pose_between(R, r, R_d, r_d):
     """q^{-1} q_d: the reference pose expressed in the body frame of q."""
     return R.T @ R_d, R.T @ (r_d - r)

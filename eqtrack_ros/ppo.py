@@ -465,9 +465,5 @@ def actor_of(rs: RunnerState, i: int):
     return layers, pick(rs.params["log_std"]), pick(rs.obs_norm.mean), pick(rs.obs_norm.var)
 
 
-def config_dict(c: PPOConfig) -> dict:
-    return cfg.to_dict(c)
-
-
 def replace(c: PPOConfig, **kw) -> PPOConfig:
     return dataclasses.replace(c, **kw)

@@ -417,14 +417,6 @@ class Feasibility:
     limit: float
     side: str  # "upper" or "lower": the limit closest to being violated
 
-    def describe(self) -> str:
-        state = "feasible" if self.feasible else "INFEASIBLE"
-        where = "beyond" if self.excess > 0 else "inside"
-        return (
-            f"{state}: worst channel {self.channel} = {self.value:.4g} at t = {self.time:.3f} s, "
-            f"{abs(self.excess):.4g} {where} its {self.side} limit {self.limit:.4g}"
-        )
-
 
 def check_feasibility(ref, duration: float | None = None, dt: float | None = None) -> Feasibility:
     """Sample u_d(t) every dt (default: the control period) over [start, start + duration] and compare with
@@ -725,7 +717,11 @@ class SampledReference:
         if rotations is not None:
             R = np.asarray(rotations, dtype=np.float32).reshape(K, 3, 3)
         elif quaternions is not None:
-            R = np.asarray(_quats_to_rotations(jnp.asarray(quaternions, jnp.float32).reshape(K, 4)))
+            # padded with identities to a power of two: one compile per length bucket, not per length (the
+            # tracker builds every reference it receives in its callback)
+            q = np.tile(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (max(16, 1 << (K - 1).bit_length()), 1))
+            q[:K] = np.asarray(quaternions, np.float32).reshape(K, 4)
+            R = np.asarray(_quats_to_rotations(jnp.asarray(q)))[:K]
         else:
             R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         tw = np.zeros((K, 6), np.float32) if twists is None else np.asarray(twists, np.float32).reshape(K, 6)

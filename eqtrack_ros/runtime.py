@@ -240,11 +240,6 @@ def reference_problem(traj: ReferenceTrajectory, world_frame: str = "") -> tuple
     return None, ""
 
 
-def validate_reference(traj: ReferenceTrajectory, world_frame: str = "") -> str | None:
-    """The reject kind for a malformed reference, or None when it is usable (reference_problem says why)."""
-    return reference_problem(traj, world_frame)[0]
-
-
 MIN_BUCKET = 16  # shortest padded reference length
 _FEASIBILITY_CHUNK = 256  # u_d samples per call of the jitted feasibility check (a fixed shape: no recompiles)
 
@@ -437,10 +432,6 @@ class TrackerCore:
             chunks.append(np.asarray(self._actions(self._padded, self._t0, full))[:len(part)])
         return feasibility_of(system, times, np.concatenate(chunks))
 
-    def check_odometry(self, odom: Odometry) -> str | None:
-        """The reject kind for an odometry sample, or None when it is good (a time reset is good)."""
-        return self.odometry_problem(odom)[0]
-
     def odometry_problem(self, odom: Odometry) -> tuple[str | None, str]:
         """(reject kind, what is wrong) for an odometry sample, or (None, "") when it is good."""
         cfg = self.config
@@ -506,10 +497,10 @@ class TrackerCore:
         mu, f = np.asarray(mu, np.float64), np.asarray(f, np.float64)
         if not bool(ok) or not (np.all(np.isfinite(u)) and np.all(np.isfinite(mu)) and np.all(np.isfinite(f))):
             self.counters.non_finite_outputs += 1
-            u, (mu, f) = self.failsafe.copy(), self._failsafe_wrench
+            u, (mu, f) = self.failsafe.copy(), (a.copy() for a in self._failsafe_wrench)
         self.mode = mode
         self.counters.commands += 1
-        return Command(odom.stamp, np.clip(u, self.lower, self.upper), mu, f, mode, odom.stamp_ns), warn
+        return Command(odom.stamp, np.clip(u, self.lower, self.upper), mu, f, mode, stamp_ns), warn
 
     def desired_mode(self, t: float):
         """(mode, hold point (x_d, u_d) or None when tracking the reference) at odometry time t."""

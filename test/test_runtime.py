@@ -356,8 +356,12 @@ def test_reference_length_buckets_compile_once_and_sample_identically(setup, fre
     assert core.set_reference(a)[0]
     n1 = core.compile_count()
     assert n1 <= n0 + 1 and core.feasibility_compile_count() <= f0 + 1
+    from eqtrack_ros import references
+
+    q1 = references._quats_to_rotations._cache_size()  # building the reference (quaternions -> R) too
     assert core.set_reference(b)[0]
     assert core.compile_count() == n1 and core.feasibility_compile_count() <= f0 + 1  # same bucket: no compile
+    assert references._quats_to_rotations._cache_size() == q1
     # the padded reference samples bit-identically to the unpadded one inside [t0, t_end]
     ref, padded = core.reference, core._padded
     assert len(padded) == 128 and len(ref) == 120

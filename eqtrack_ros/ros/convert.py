@@ -95,7 +95,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory) -> ReferenceTrajectory:
             out["positions"][i] = _v3(pt.transforms[0].translation)
             quats[i] = _q(pt.transforms[0].rotation)
         else:
-            quats[i] = np.nan  # rejected by runtime.validate_reference
+            quats[i] = np.nan  # rejected by runtime.reference_problem
         if pt.velocities:
             out["angular"][i] = _v3(pt.velocities[0].angular)
             out["linear"][i] = _v3(pt.velocities[0].linear)

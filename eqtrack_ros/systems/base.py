@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -215,6 +214,3 @@ def load_profile(cls, system_name: str, path: str | Path | None = None):
         raise config.ConfigError(f"{path}: profile is for system '{profile.name}', expected '{system_name}'")
     return profile, path
 
-
-def replace(obj, **changes):
-    return dataclasses.replace(obj, **changes)
