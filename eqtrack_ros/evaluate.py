@@ -285,9 +285,7 @@ def stack_policies(policies):
 
     def command_for(system):
         def command(prm, s):
-            obs = pol.actor_input(jnp, variant.observe(system, s), prm["mean"], prm["var"], clip, kind)
-            a = pol.mlp(jnp, prm["layers"], obs, act)
-            return system.clip(variant.lift(system, s, a))
+            return pol.policy_command(system, variant, s, prm["layers"], prm["mean"], prm["var"], clip, kind, act)
 
         return command
 

@@ -57,6 +57,15 @@ def actor_input(xp, obs, mean, var, clip, kind: str = "running_mean_std"):
     return normalise_obs(xp, obs, mean, var, clip)
 
 
+def policy_command(system, variant, s, layers, mean, var, clip, kind, activation):
+    """The deployed command clip(lift(s, π̃(p(s)))) for weights `layers` (jax-traceable): the one forward
+    pass behind Policy.controller and the seed-stacked evaluation (evaluate.stack_policies)."""
+    import jax.numpy as jnp
+
+    x = actor_input(jnp, jnp.asarray(variant.observe(system, s), jnp.float32), mean, var, clip, kind)
+    return variant.command(system, s, mlp(jnp, layers, x, activation))
+
+
 def mlp(xp, layers, x, activation: str = "tanh"):
     """Dense layers [(w, b), ...]; `activation` between layers, linear output. xp = numpy or jax.numpy."""
     act = xp.tanh if activation == "tanh" else (lambda z: xp.maximum(z, 0.0))
@@ -209,9 +218,9 @@ class Policy:
         _check_profile(self.path, self.metadata, system)
         variant = self.variant
 
-        def command(s):
-            a = self.mean_action(variant.observe(system, s))
-            return system.clip(variant.lift(system, s, a))
+        def command(s):  # numpy weights enter the trace as constants
+            return policy_command(system, variant, s, self.layers, self.obs_mean, self.obs_var, self.obs_clip,
+                                  self.obs_normalisation, self.activation)
 
         return Controller(name=f"policy:{variant.key}", system=system, command=command)
 

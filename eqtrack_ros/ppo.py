@@ -29,7 +29,7 @@ import numpy as np
 import optax
 
 from . import config as cfg
-from .policy import mlp, normalise_obs
+from .policy import actor_input, mlp
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
@@ -210,10 +210,10 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
     v_reset = jax.vmap(env.reset)
     v_step = jax.vmap(env.step)
 
+    obs_kind = policy_normalisation(c)["normalisation"]  # what the policy file exports, so what the actor sees
+
     def norm(on: ObsNorm, obs):
-        if not c.normalize_observations:
-            return obs
-        return normalise_obs(jnp, obs, on.mean, on.var, c.obs_clip)
+        return actor_input(jnp, obs, on.mean, on.var, c.obs_clip, obs_kind)
 
     def actor(params, x):
         return mlp(jnp, params["actor"], x, c.activation)

@@ -56,6 +56,11 @@ class Variant:
     def obs_size(self) -> int:
         return sum(n for _, n in self.layout)
 
+    def command(self, system, s, a):
+        """Normalised policy action a -> actuator command: lift, then clip (the one place limits apply).
+        Training (TrackingEnv), evaluation and the deployed policy all command through this."""
+        return system.clip(self.lift(system, s, a))
+
 
 # --- groups ---------------------------------------------------------------------------------
 

@@ -89,7 +89,7 @@ class TrackingEnv:
 
     def command(self, s: TrackingState, action):
         """Normalised policy action -> actuator command: lift, then clip (the one place limits apply)."""
-        return self.system.clip(self.variant.lift(self.system, s, action))
+        return self.variant.command(self.system, s, action)
 
     def reset(self, key):
         s = initial_state(self.system, key)
