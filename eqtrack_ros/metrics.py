@@ -55,3 +55,36 @@ def aggregate(per_seed: list[dict[str, float]]) -> dict[str, dict[str, float]]:
     keys = [k for k in FIELDS if k in per_seed[0]]
     return {k: {"mean": float(np.mean([d[k] for d in per_seed])), "std": float(np.std([d[k] for d in per_seed]))}
             for k in keys}
+
+
+def one_trajectory(rms: dict) -> dict:
+    """One trajectory's RMS {field: value} in `eqtrack evaluate`'s {field: {mean, std}} form, None (JSON null)
+    where undefined (a flight shorter than the settling time): closed_loop's and replay's summaries."""
+    return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in rms.items()}
+
+
+def odometry_errors(system, odometry, reference):
+    """(times, x, x_d) of a flight: each odometry sample (runtime.Odometry) inside the span of `reference`
+    (runtime.ReferenceTrajectory) as the state x, and the reference sampled at its stamp (what the tracker
+    sampled) as x_d; for trajectory_rms. Used by closed_loop's summary and by offline replay."""
+    from .runtime import build_reference, odometry_state
+
+    if reference is None:
+        raise RuntimeError("the bag holds no reference")
+    if not odometry:
+        raise RuntimeError("the bag holds no odometry")
+    ref = build_reference(system, reference)
+    t = np.array([o.stamp for o in odometry])
+    tau = t - reference.start
+    keep = (tau >= reference.times[0]) & (tau <= reference.times[-1])
+    odo = [o for o, k in zip(odometry, keep) if k]
+    stack = lambda f: np.stack([f(o) for o in odo])  # noqa: E731
+
+    @jax.jit
+    def states(ref, tau, p, q, w, v):
+        x = jax.vmap(lambda p, q, w, v: odometry_state(system, p, q, w, v))(p, q, w, v)
+        return x, jax.vmap(ref.sample)(tau)[0]
+
+    x, x_d = states(ref, np.asarray(tau[keep], np.float32), stack(lambda o: o.position),
+                    stack(lambda o: o.orientation), stack(lambda o: o.angular), stack(lambda o: o.linear))
+    return t[keep], x, x_d

@@ -18,16 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from .bagfile import Bag, open_bag
-from .ros.bag import BagError
+from .ros.bag import DIAGNOSTICS, ODOM, REFERENCE, ROTORS, WRENCH, BagError
 
-ODOM_TYPE = "nav_msgs/msg/Odometry"
-TYPES = {
-    "odom": ODOM_TYPE,
-    "reference": "trajectory_msgs/msg/MultiDOFJointTrajectory",
-    "cmd_wrench": "geometry_msgs/msg/WrenchStamped",
-    "cmd_rotor_thrusts": "std_msgs/msg/Float64MultiArray",
-    "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-}
+TYPES = dict((ODOM, REFERENCE, WRENCH, ROTORS, DIAGNOSTICS))  # flight topic (relative) -> message type
+ODOM_TYPE = TYPES["odom"]
 WRENCH_CHANNELS = ("torque_x", "torque_y", "torque_z", "force_x", "force_y", "force_z")
 
 
@@ -94,7 +88,7 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "") -
             stamp, torque, force = convert.wrench_from_msg(msg)
             flight.wrench.append((m.log_time_ns, stamp, torque, force))
         elif key == "cmd_rotor_thrusts":
-            flight.rotors.append((m.log_time_ns, np.asarray(msg.data, np.float64)))
+            flight.rotors.append((m.log_time_ns, convert.rotors_from_msg(msg)))
         else:
             for st in msg.status:
                 values = {kv.key: kv.value for kv in st.values}
@@ -167,8 +161,12 @@ def recorded_commands(flight: RecordedFlight):
     Rotor thrusts have no header: the k-th `cmd_rotor_thrusts` is the one published with the k-th
     `cmd_wrench` (the tracker sends them together), so they are paired by order when the counts agree.
     """
+    from .runtime import wrench_command
+    from .systems import make_system
+
     notes = []
     rotors = None
+    system = make_system(flight.system_name)
     if flight.system_name == "quadrotor":
         if len(flight.rotors) == len(flight.wrench):
             rotors = [u for _, u in flight.rotors]
@@ -181,10 +179,8 @@ def recorded_commands(flight: RecordedFlight):
             continue
         if flight.system_name == "quadrotor":
             u = rotors[k] if rotors is not None else None
-        elif flight.system_name == "particle":
-            u = force
         else:
-            u = np.concatenate([torque, force])
+            u = wrench_command(system, torque, force)
         out[stamp] = (log_ns, u, torque, force)
     return out, duplicates, notes
 
@@ -251,15 +247,9 @@ def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
 
 def tracking_errors(system, flight: RecordedFlight):
     """(times, x, x_d) over the odometry inside the (last) reference's span, as closed_loop computes them."""
-    from .ros.bag import Flight
-    from .ros.closed_loop import flight_errors
+    from .metrics import odometry_errors
 
-    return flight_errors(system, Flight(odometry=[o for _, o in flight.odometry], reference=flight.references[-1][1]))
-
-
-def _evaluate_schema(d: dict) -> dict:
-    """One trajectory in `eqtrack evaluate`'s {field: {mean, std}} form; null where undefined."""
-    return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in d.items()}
+    return odometry_errors(system, [o for _, o in flight.odometry], flight.references[-1][1])
 
 
 def latency(flight: RecordedFlight, recorded) -> dict:
@@ -281,7 +271,7 @@ def latency(flight: RecordedFlight, recorded) -> dict:
 def replay_offline(path, policy: str = "", controller: str = "", namespace: str | None = None,
                    system_name: str = "", recover: bool = False, plots: str = ""):
     """The offline replay report (a JSON-ready dict) for one bag."""
-    from .metrics import trajectory_rms
+    from .metrics import one_trajectory, trajectory_rms
 
     bag = open_bag(path, recover=recover)
     flight = load_flight(bag, namespace, system_name)
@@ -302,8 +292,8 @@ def replay_offline(path, policy: str = "", controller: str = "", namespace: str 
         "commands": commands,
         "trajectories": 1,
         "seeds": 1,
-        "rms": _evaluate_schema(rms["rms"]),
-        "rms_settled": _evaluate_schema(rms["rms_settled"]),
+        "rms": one_trajectory(rms["rms"]),
+        "rms_settled": one_trajectory(rms["rms_settled"]),
         "latency_ms": latency(flight, recorded),
         "rejected_offline": {k: v for k, v in core.counters.rejected.items() if v},
     }

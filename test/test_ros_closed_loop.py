@@ -269,7 +269,7 @@ def test_summary_is_strict_json():
     """closed_loop's summary replaces every non-finite float by null (json.dumps(allow_nan=False) succeeds)."""
     import json
 
-    from eqtrack_ros.ros.closed_loop import json_safe
+    from eqtrack_ros.evaluate import json_safe  # what closed_loop's summary goes through
 
     got = json_safe({"a": float("nan"), "b": [1.0, float("inf"), {"c": np.float64("nan")}], "d": "x", "e": 2,
                      "f": None, "g": (0.5, -float("inf"))})

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import signal
 import subprocess
@@ -181,18 +180,9 @@ def fly(args) -> dict:
                     "process_wall_s": wall, "lockstep": args.lockstep,
                     "executables": {name: cmd[0] if len(cmd) < 3 or cmd[1] != "-m" else cmd[2]
                                     for name, cmd in cmds.items()}})
+    from ..evaluate import json_safe
+
     return json_safe(summary)
-
-
-def json_safe(obj):
-    """obj with every non-finite float (in dicts, lists, tuples) replaced by None, i.e. JSON null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    return obj
 
 
 def _policy_name(logdir: Path) -> str:
@@ -210,46 +200,14 @@ def _tails(logdir: Path, n: int = 25) -> str:
     return "\n".join(out)
 
 
-def flight_errors(system, flight):
-    """(times, x, x_d) over the odometry samples that fall inside the reference's span."""
-    import jax
-    import numpy as np
-
-    from ..runtime import build_reference, odometry_state
-
-    traj = flight.reference
-    if traj is None:
-        raise RuntimeError("the bag holds no reference")
-    if not flight.odometry:
-        raise RuntimeError("the bag holds no odometry")
-    ref = build_reference(system, traj)
-    t = np.array([o.stamp for o in flight.odometry])
-    tau = t - traj.start
-    keep = (tau >= traj.times[0]) & (tau <= traj.times[-1])
-    odo = [o for o, k in zip(flight.odometry, keep) if k]
-    stack = lambda f: np.stack([f(o) for o in odo])  # noqa: E731
-
-    @jax.jit
-    def states(ref, tau, p, q, w, v):
-        x = jax.vmap(lambda p, q, w, v: odometry_state(system, p, q, w, v))(p, q, w, v)
-        return x, jax.vmap(ref.sample)(tau)[0]
-
-    x, x_d = states(ref, np.asarray(tau[keep], np.float32), stack(lambda o: o.position),
-                    stack(lambda o: o.orientation), stack(lambda o: o.angular), stack(lambda o: o.linear))
-    return t[keep], x, x_d
-
-
 def summarize(system_name: str, bag: Path, stats: dict) -> dict:
-    from ..metrics import trajectory_rms
+    from ..metrics import odometry_errors, one_trajectory, trajectory_rms
     from ..systems import make_system
     from .bag import read_flight
 
     system = make_system(system_name)
     flight = read_flight(bag)
-    times, x, x_d = flight_errors(system, flight)
-    rms = trajectory_rms(system, times, x, x_d)
-    def one(d):  # evaluate's schema for a single trajectory; JSON null where undefined (flight < settle)
-        return {k: {"mean": (v if v == v else None), "std": (0.0 if v == v else None)} for k, v in d.items()}
+    rms = trajectory_rms(system, *odometry_errors(system, flight.odometry, flight.reference))
 
     # failsafe episodes during the flight: the tracker going stale after the sim's last step is not one
     final = max((int(d["accepted"]) for d in flight.diagnostics if "accepted" in d), default=0)
@@ -260,8 +218,8 @@ def summarize(system_name: str, bag: Path, stats: dict) -> dict:
         "system": system_name,
         "trajectories": 1,
         "seeds": 1,
-        "rms": one(rms["rms"]),
-        "rms_settled": one(rms["rms_settled"]),
+        "rms": one_trajectory(rms["rms"]),
+        "rms_settled": one_trajectory(rms["rms_settled"]),
         "latency_ms": {k: stats["latency_ms"][k] for k in ("p50", "p99", "max")},
         "wall_s": stats["wall_s"],
         "sim_s": stats["sim_s"],
@@ -291,6 +249,8 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:  # the processes are stopped and the bag finalised (fly's cleanup)
         print("closed_loop: interrupted; processes stopped, the bag holds the flight so far", file=sys.stderr)
         return 130
+    from ..evaluate import json_safe
+
     text = json.dumps(json_safe(summary), indent=2, allow_nan=False)
     print(text)
     if args.json:
