@@ -206,8 +206,10 @@ def build_reference(system, traj: ReferenceTrajectory):
     )
 
 
-def reference_problem(traj: ReferenceTrajectory, world_frame: str = "") -> tuple[str | None, str]:
-    """(reject kind, what is wrong) for a malformed reference, or (None, "") when it is usable."""
+def reference_problem(traj: ReferenceTrajectory, world_frame: str = "",
+                      quaternion_tolerance: float = 0.05) -> tuple[str | None, str]:
+    """(reject kind, what is wrong) for a malformed reference, or (None, "") when it is usable: every
+    point's | |q| - 1 | within `quaternion_tolerance` (the tracker's parameter, as for odometry)."""
     n = len(traj.times)
     if n == 0:
         return "reference_empty", "the reference has no points"
@@ -233,10 +235,10 @@ def reference_problem(traj: ReferenceTrajectory, world_frame: str = "") -> tuple
         return "reference_times", (f"point {k} time_from_start {traj.times[k]:.9g} s is not after point {k - 1}'s "
                                    f"{traj.times[k - 1]:.9g} s")
     norm_error = np.abs(np.linalg.norm(traj.orientations, axis=1) - 1.0)
-    if np.any(norm_error > 0.05):
-        k = int(np.argmax(norm_error > 0.05))
+    if np.any(norm_error > quaternion_tolerance):
+        k = int(np.argmax(norm_error > quaternion_tolerance))
         return "reference_invalid", (f"point {k} quaternion norm {np.linalg.norm(traj.orientations[k]):.6g} "
-                                     f"is not within 0.05 of 1")
+                                     f"is not within {quaternion_tolerance:g} of 1 (parameter quaternion_tolerance)")
     return None, ""
 
 
@@ -393,7 +395,7 @@ class TrackerCore:
         leaves the actuator limits is kept all the same (kind 'reference_infeasible' the first time;
         counted, `detail` and `feasibility` say where and by how much).
         """
-        kind, detail = reference_problem(traj, self.config.world_frame)
+        kind, detail = reference_problem(traj, self.config.world_frame, self.config.quaternion_tolerance)
         if kind is None:
             try:
                 ref = build_reference(self.system, traj)

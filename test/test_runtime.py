@@ -434,3 +434,15 @@ def test_diagnostics_warn_on_non_finite_outputs():
     assert level == "WARN" and "3 non-finite controller outputs replaced by the failsafe" in message
     core.mode = "failsafe"
     assert diagnostic_summary(core.status())[0] == "ERROR"
+
+
+def test_reference_quaternion_tolerance_is_the_trackers_parameter(setup):
+    """A reference point whose quaternion norm is 1.08 is rejected at the default 0.05 and accepted with a
+    tolerance of 0.1 (TrackerCore passes its config's quaternion_tolerance, the parameter that governs odometry)."""
+    system, _, traj = setup
+    q = traj.orientations.copy()
+    q[3] *= 1.08
+    bad = runtime.ReferenceTrajectory(**{**traj.__dict__, "orientations": q})
+    kind, detail = runtime.reference_problem(bad)
+    assert kind == "reference_invalid" and "point 3" in detail and "within 0.05" in detail
+    assert runtime.reference_problem(bad, quaternion_tolerance=0.1) == (None, "")

@@ -43,7 +43,7 @@ PARAMETERS = (
     ("log_bag", "", _S, "new directory (must not exist) for an MCAP bag of this tracker's topics; empty = no bag"),
     ("world_frame", "world", _S, "expected odom header.frame_id / reference frame; empty = any"),
     ("body_frame", "base_link", _S, "expected odom child_frame_id, and the frame of cmd_wrench; empty = any"),
-    ("quaternion_tolerance", 0.05, _D, "reject odometry whose | |q| - 1 | exceeds this (0 < tol < 1)"),
+    ("quaternion_tolerance", 0.05, _D, "reject odometry and reference points whose | |q| - 1 | exceeds this (0 < tol < 1)"),
     ("diagnostics_period", 0.5, _D, "s between diagnostics messages (steady clock)"),
     ("odom_best_effort", False, _B, "subscribe to odom with best-effort QoS (e.g. a sensor-data publisher)"),
 )
