@@ -418,18 +418,30 @@ class Feasibility:
     side: str  # "upper" or "lower": the limit closest to being violated
 
 
-def check_feasibility(ref, duration: float | None = None, dt: float | None = None) -> Feasibility:
+def check_feasibility(ref, duration: float | None = None, dt: float | None = None, actions=None,
+                      chunk: int = 256) -> Feasibility:
     """Sample u_d(t) every dt (default: the control period) over [start, start + duration] and compare with
-    the limits; works for a Reference (start 0) and a SampledReference (start = its first time)."""
+    the limits; works for a Reference (start 0) and a SampledReference (start = its first time).
+
+    actions: a compiled `times (chunk,) -> u_d (chunk, m)` to use instead of ref.action, called on fixed-size
+    chunks of the grid (the tracker's: one compile per reference length bucket, not per reference)."""
     system = ref.system
     dt = system.dt if dt is None else dt
     if duration is None:
         duration = float(ref.duration)
         if not math.isfinite(duration):
             raise ValueError("check_feasibility: an unbounded reference needs a duration")
-    start = float(getattr(ref, "start", 0.0))
-    times = start + jnp.arange(0.0, duration + 1e-6, dt, dtype=jnp.float32)
-    u = np.asarray(jax.jit(jax.vmap(ref.action))(times))
+    start = np.float32(getattr(ref, "start", 0.0))
+    times = (start + np.arange(0.0, duration + 1e-6, dt, dtype=np.float32)).astype(np.float32)
+    if actions is None:
+        u = np.asarray(jax.jit(jax.vmap(ref.action))(times))
+    else:
+        parts = []
+        for i in range(0, len(times), chunk):
+            part = times[i:i + chunk]
+            full = np.concatenate([part, np.full(chunk - len(part), part[-1], np.float32)])
+            parts.append(np.asarray(actions(full))[:len(part)])
+        u = np.concatenate(parts)
     return feasibility_of(system, times, u)
 
 

@@ -421,18 +421,10 @@ class TrackerCore:
     def _check_feasibility(self):
         """references.check_feasibility of the current reference (u_d every control period over its span),
         evaluated on the padded reference in fixed-size chunks: one compile per length bucket."""
-        from .references import feasibility_of
+        from .references import check_feasibility
 
-        ref, system = self.reference, self.system
-        T = np.asarray(ref.times)
-        start, duration = np.float32(T[0]), float(T[-1] - T[0])
-        times = (start + np.arange(0.0, duration + 1e-6, system.dt, dtype=np.float32)).astype(np.float32)
-        chunks = []
-        for i in range(0, len(times), _FEASIBILITY_CHUNK):
-            part = times[i:i + _FEASIBILITY_CHUNK]
-            full = np.concatenate([part, np.full(_FEASIBILITY_CHUNK - len(part), part[-1], np.float32)])
-            chunks.append(np.asarray(self._actions(self._padded, self._t0, full))[:len(part)])
-        return feasibility_of(system, times, np.concatenate(chunks))
+        return check_feasibility(self.reference, float(np.asarray(self.reference.duration)), self.system.dt,
+                                 actions=lambda t: self._actions(self._padded, self._t0, t), chunk=_FEASIBILITY_CHUNK)
 
     def odometry_problem(self, odom: Odometry) -> tuple[str | None, str]:
         """(reject kind, what is wrong) for an odometry sample, or (None, "") when it is good."""
