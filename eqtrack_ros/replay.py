@@ -135,12 +135,16 @@ def flight_controller(flight: RecordedFlight, policy: str = "", controller: str 
 
 
 def recompute(system, controller, flight: RecordedFlight):
-    """TrackerCore's command for every recorded odometry message: list of (Odometry, Command or None)."""
-    from .runtime import RuntimeConfig, TrackerCore
+    """TrackerCore's command for every recorded odometry message: list of (Odometry, Command or None).
+
+    The input checks are the recorded tracker's (its diagnostics' `config.*` values); a bag without them
+    gets the first odometry's frame ids and the default tolerances. Staleness does not apply offline."""
+    from .runtime import RuntimeConfig, TrackerCore, replayed_config
 
     first = flight.odometry[0][1]
-    core = TrackerCore(system, controller, RuntimeConfig(
-        stale_timeout=math.inf, world_frame=first.frame_id, body_frame=first.child_frame_id))
+    checks = replayed_config(flight.diagnostics) or {"world_frame": first.frame_id,
+                                                      "body_frame": first.child_frame_id}
+    core = TrackerCore(system, controller, RuntimeConfig(stale_timeout=math.inf, **checks))
     # reference before odometry at equal log times: the sim starts only once the reference is out
     events = sorted([(t, 0, i) for i, (t, _) in enumerate(flight.references)]
                     + [(t, 1, i) for i, (t, _) in enumerate(flight.odometry)])

@@ -128,6 +128,19 @@ class RuntimeConfig:
     time_reset_threshold: float = 1.0  # s: an odometry stamp this far before the last one is a time reset
 
 
+REPLAYED_CONFIG = ("world_frame", "body_frame", "quaternion_tolerance", "time_reset_threshold")
+
+
+def replayed_config(diagnostics: list[dict]) -> dict:
+    """RuntimeConfig fields a tracker reported in its diagnostics (`config.<field>` values, as strings), typed;
+    {} when the recording has none (bags from before the tracker reported them)."""
+    for d in diagnostics:
+        if all(f"config.{k}" in d for k in REPLAYED_CONFIG):
+            return {k: (float(d[f"config.{k}"]) if k in ("quaternion_tolerance", "time_reset_threshold")
+                        else d[f"config.{k}"]) for k in REPLAYED_CONFIG}
+    return {}
+
+
 # --- pure conversions (jax-traceable; shared with the simulator and replay) ---------------------
 
 
@@ -583,6 +596,8 @@ class TrackerCore:
             "time_resets": c.time_resets,
         }
         out.update({f"rejected.{k}": v for k, v in c.rejected.items()})
+        # the input checks in force, so that an offline replay of the bag applies the same ones
+        out.update({f"config.{k}": getattr(self.config, k) for k in REPLAYED_CONFIG})
         return out
 
 

@@ -694,3 +694,33 @@ def test_clock_is_published_on_the_graph_from_the_bag(tmp_path):
     assert len(listener.messages("/odom")) == len(msgs)
     assert ns == sorted(ns) and len(ns) > len(msgs)  # ticks between messages too
     assert ns[0] >= msgs[0].log_time_ns and ns[-1] == msgs[-1].log_time_ns
+
+
+def test_offline_recompute_applies_the_recorded_trackers_input_checks():
+    """The tracker reports its input checks in diagnostics (`config.*`); offline replay applies those, so it
+    accepts and rejects what the node did: here an odometry quaternion of norm 1.08, accepted by a tracker
+    with quaternion_tolerance 0.1, rejected by one with the default 0.05 (and by a bag that says nothing)."""
+    from eqtrack_ros.replay import RecordedFlight, recompute
+    from eqtrack_ros.runtime import (Odometry, RuntimeConfig, TrackerCore, make_tracker_controller,
+                                     planned_trajectory, replayed_config)
+
+    system, ctrl = make_tracker_controller("particle", "pd")
+    traj = planned_trajectory(system, seed=0, duration=2.0)
+    odo = [Odometry(k * system.dt, traj.positions[k], traj.orientations[k] * (1.08 if k == 3 else 1.0),
+                    traj.angular[k], traj.linear[k], "map", "base_link", stamp_ns=k * int(system.dt * 1e9))
+           for k in range(6)]
+
+    def flight(tolerance):
+        diag = []
+        if tolerance is not None:
+            status = TrackerCore(system, ctrl, RuntimeConfig(world_frame="map", quaternion_tolerance=tolerance)).status()
+            diag = [{k: str(v) for k, v in status.items()}]  # as KeyValue strings on the wire
+            assert replayed_config(diag)["quaternion_tolerance"] == tolerance
+        return RecordedFlight(bag=None, namespace="", system_name="particle", controller_name="pd",
+                              odometry=[(k * 1000, o) for k, o in enumerate(odo)], references=[(0, traj)],
+                              diagnostics=diag)
+
+    for tolerance, accepted in ((0.1, True), (0.05, False), (None, False)):
+        out, core = recompute(system, ctrl, flight(tolerance))
+        assert (out[3][1] is not None) == accepted, tolerance
+        assert all(cmd is not None for k, (_, cmd) in enumerate(out) if k != 3)
