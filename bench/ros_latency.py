@@ -180,9 +180,10 @@ def main():
         sys.exit(echo_node_main())
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    from eqtrack_ros.ros import enable_compile_cache
+    from eqtrack_ros.ros import enable_compile_cache, synchronous_dispatch
 
     enable_compile_cache()
+    synchronous_dispatch()  # what every node executable runs with (run_nodes): the step is timed as the tracker runs it
     res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
            "load_average_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
     if "step" not in args.skip:
