@@ -46,7 +46,7 @@ data_files += tree_data_files('config', 'share/%s/config' % PACKAGE_NAME)
 # ---------------------------------------------------------------------------
 # Console scripts.  Installed to lib/eqtrack_ros/ (see setup.cfg) so that
 # `ros2 run eqtrack_ros <name>` finds them.  APPEND NEW EXECUTABLES HERE,
-# e.g. 'tracker = eqtrack_ros.tracker_node:main', 'sim = ...',
+# e.g. 'tracker = eqtrack_ros.ros.tracker:main', 'sim = ...',
 # 'reference = ...', 'closed_loop = ...', 'replay = ...'.
 # ---------------------------------------------------------------------------
 CONSOLE_SCRIPTS = [

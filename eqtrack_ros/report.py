@@ -322,8 +322,10 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
           "- References: amplitudes/frequencies from our profiles (`reference` section), quadrotor references by "
           "differential flatness with a smooth yaw; the paper's exact trajectory set is not published.",
           "- Duration, initial-state spread and the seed count follow our profiles and configs (see the table's last "
-          "column); rows marked \"shipped best seed only\" have a single seed, so their std is 0 and the mean is "
-          "optimistic compared with a 10-seed mean.", ""]
+          "column)" + ("; rows marked \"shipped best seed only\" have a single seed, so their std is 0 and the mean "
+                       "is optimistic compared with a 10-seed mean." if any(
+                           str(r.get("source", "")).startswith("shipped best seed only")
+                           for _, rows in results.values() for r in rows) else "."), ""]
     L += ["## Figures", ""]
     for s in results:
         if fig1.get(s):

@@ -1,10 +1,11 @@
 """`eqtrack train`: PPO on one (system, variant) or on all variants of a system (Fig. 1 panel).
 
-DIR/ receives: config.yaml (resolved PPO config), run.json (what was trained, from which git
+DIR/ receives: config.yaml (resolved PPO config), git_commit.txt, run.json (what was trained, from which git
 commit, how long it took), curves.csv (per seed and update: env steps, mean episode return and
 length), curve.png (mean ± std over seeds), seed_<k>.npz/.json (one policy per seed), policy.npz/.json
 (the best seed's), and checkpoint.npz/.json (the full training state, every --checkpoint-every
-updates) so `--resume DIR` continues an interrupted run to the same result.
+updates) so `--resume DIR` continues an interrupted run to the same result. With --all-variants each
+variant's run is DIR/<variant>/, and DIR/ also gets summary.json and the Fig. 1 panel fig1_<system>.png.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@
 #     the geometric controller's ~35 deg). Single-seed trials are in BENCHMARKS.md ("Quadrotor").
 # return_threshold: the training curve's return is the exploring (stochastic) policy's, and with the
 #   entropy bonus its std stays ~0.05-0.1, so it ends near +20..+40 while the deterministic policy scores
-#   ~104 (geometric controller: 151; baseline variant: ~-210 at 8 M). -50 is reached about halfway.
+#   104-116 (the shipped best seed: 112; geometric controller: 151; baseline variant: ~-210 at 8 M). -50 is reached about halfway.
 total_steps: 8000000
 num_envs: 256
 num_steps: 32

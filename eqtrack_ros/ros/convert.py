@@ -1,6 +1,6 @@
 """ROS messages <-> the runtime's plain arrays (pure: no node, no graph; testable on its own).
 
-Conventions (../shared/ARCHITECTURE.md): odometry pose in the world frame, twist in the body frame;
+Conventions (the topic contract, README "ROS runtime"): odometry pose in the world frame, twist in the body frame;
 reference points carry pose, body twist and body twist-rate (MultiDOFJointTrajectoryPoint.velocities /
 .accelerations, one transform per point), `time_from_start`, and header.stamp = start time; commands
 carry the stamp of the odometry they answer. Times are float seconds; stamps also kept as exact ns.
