@@ -446,3 +446,15 @@ def test_reference_quaternion_tolerance_is_the_trackers_parameter(setup):
     kind, detail = runtime.reference_problem(bad)
     assert kind == "reference_invalid" and "point 3" in detail and "within 0.05" in detail
     assert runtime.reference_problem(bad, quaternion_tolerance=0.1) == (None, "")
+
+
+def test_node_executables_dispatch_jax_synchronously():
+    """run_nodes' synchronous_dispatch really turns asynchronous CPU dispatch off (it swallows an unknown option:
+    a jax that renamed it would silently bring back the thread hand-off per control step)."""
+    import subprocess
+    import sys
+
+    code = ("import jax; from eqtrack_ros.ros import synchronous_dispatch; "
+            "assert jax.config.values['jax_cpu_enable_async_dispatch']; synchronous_dispatch(); "
+            "assert not jax.config.values['jax_cpu_enable_async_dispatch']")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
