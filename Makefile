@@ -33,7 +33,7 @@ demo: $(STAMP)
 	fi
 
 # Regenerates the shipped policies/ (every variant, every seed, learning curves, Fig. 1 panels):
-# scripts/make_policies.sh documents the seeds, budgets and overrides (SYSTEMS=..., SEEDS=... for particle/Astrobee, QUADROTOR_SEEDS=...).
+# scripts/make_policies.sh documents the seeds, budgets and overrides (SYSTEMS=..., SEEDS=..., QUADROTOR_SEEDS=...).
 policies: $(STAMP)
 	PATH="$(CURDIR)/$(VENV)/bin:$$PATH" bash scripts/make_policies.sh
 

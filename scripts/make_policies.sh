@@ -2,7 +2,7 @@
 # Regenerates the shipped policies/ (all 8 variants), their learning curves and one Fig. 1 panel
 # per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
 #   make policies            # or: bash scripts/make_policies.sh
-# Override with SEEDS=... (particle and Astrobee; the quadrotor defaults to 3: QUADROTOR_SEEDS=...), PARTICLE_SEEDS=..., ASTROBEE_SEEDS=..., PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
+# Override with SEEDS=... (default 10; or PARTICLE_SEEDS=..., ASTROBEE_SEEDS=..., QUADROTOR_SEEDS=...), PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
 # Ships policies/<system>/<variant>.{npz,json} (the best seed over all runs, by final training return: the tracker default) and
 # every seed as policies/<system>/<variant>/seed_<k>.{npz,json} (eqtrack evaluate/report: mean ± std).
 # Training runs land in $RUNS/<system>/<variant>/ (checkpoints, per-seed policies); finished runs
@@ -15,7 +15,7 @@ export XLA_FLAGS="${XLA_FLAGS:---xla_cpu_multi_thread_eigen=false intra_op_paral
 cd "$(dirname "$0")/.."
 EQTRACK=${EQTRACK:-eqtrack}
 command -v "$EQTRACK" >/dev/null || EQTRACK=.venv/bin/eqtrack
-SEEDS=${SEEDS:-10}  # particle and Astrobee (the paper's 10)
+SEEDS=${SEEDS:-10}  # every system (the paper's 10)
 # Seeds per system, one seed per process (--first-seed k) for every system, so that a seed's policy does
 # not depend on how many seeds trained beside it and two processes can share the two cores. (Vmapped seeds
 # used to deadlock XLA:CPU in the batched orthogonal init — fixed in ppo.SeedRunner, 2026-12-16.)
@@ -23,7 +23,7 @@ SEEDS=${SEEDS:-10}  # particle and Astrobee (the paper's 10)
 declare -A NSEEDS=(
   [particle]=${PARTICLE_SEEDS:-$SEEDS}
   [astrobee]=${ASTROBEE_SEEDS:-$SEEDS}
-  [quadrotor]=${QUADROTOR_SEEDS:-3}  # 8 M steps x 2 variants per seed: ~15 min per seed here
+  [quadrotor]=${QUADROTOR_SEEDS:-$SEEDS}  # 8 M steps x 2 variants per seed: ~11 min alone, ~17 min for two seeds side by side
 )
 declare -A PER_PROCESS=([particle]=1 [astrobee]=1 [quadrotor]=1)
 RUNS=${RUNS:-runs/policies}
