@@ -57,13 +57,18 @@ def actor_input(xp, obs, mean, var, clip, kind: str = "running_mean_std"):
     return normalise_obs(xp, obs, mean, var, clip)
 
 
+def actor_mean(xp, layers, obs, mean, var, clip, kind, activation):
+    """The deterministic normalised action π̃(obs): actor input, then the MLP (xp = numpy or jax.numpy)."""
+    return mlp(xp, layers, actor_input(xp, obs, mean, var, clip, kind), activation)
+
+
 def policy_command(system, variant, s, layers, mean, var, clip, kind, activation):
     """The deployed command clip(lift(s, π̃(p(s)))) for weights `layers` (jax-traceable): the one forward
     pass behind Policy.controller and the seed-stacked evaluation (evaluate.stack_policies)."""
     import jax.numpy as jnp
 
-    x = actor_input(jnp, jnp.asarray(variant.observe(system, s), jnp.float32), mean, var, clip, kind)
-    return variant.command(system, s, mlp(jnp, layers, x, activation))
+    obs = jnp.asarray(variant.observe(system, s), jnp.float32)
+    return variant.command(system, s, actor_mean(jnp, layers, obs, mean, var, clip, kind, activation))
 
 
 def mlp(xp, layers, x, activation: str = "tanh"):
@@ -200,16 +205,15 @@ class Policy:
         import jax.numpy as jnp
 
         # numpy weights enter the trace as constants (no device arrays cached across traces)
-        x = actor_input(jnp, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var, self.obs_clip,
-                        self.obs_normalisation)
-        return mlp(jnp, self.layers, x, self.activation)
+        return actor_mean(jnp, self.layers, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var,
+                          self.obs_clip, self.obs_normalisation, self.activation)
 
     def act_numpy(self, obs) -> np.ndarray:
         """The same forward pass in numpy (float32), for a per-step call that needs no jit."""
         obs = np.asarray(obs, dtype=np.float32)
         clip = None if self.obs_clip is None else np.float32(self.obs_clip)
-        x = actor_input(np, obs, self.obs_mean, self.obs_var, clip, self.obs_normalisation)
-        return mlp(np, self.layers, x, self.activation).astype(np.float32)
+        return actor_mean(np, self.layers, obs, self.obs_mean, self.obs_var, clip, self.obs_normalisation,
+                          self.activation).astype(np.float32)
 
     def controller(self, system):
         """Controller whose command(s) = clip(lift(s, π̃(p(s)))): the deployed tracking policy."""

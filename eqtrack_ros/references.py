@@ -94,6 +94,14 @@ _quats_to_rotations = jax.jit(jax.vmap(lie.quat_to_rotation))
 _rotations_to_quats = jax.jit(jax.vmap(lie.rotation_to_quat))
 
 
+MIN_BUCKET = 16  # shortest padded reference length
+
+
+def reference_bucket(n: int) -> int:
+    """The padded length of an n-point reference: the next power of two, at least MIN_BUCKET."""
+    return max(MIN_BUCKET, 1 << max(int(n) - 1, 0).bit_length())
+
+
 class ReferenceFileError(ConfigError):
     """A reference file is missing, unreadable or malformed; the message names the file (and line and column).
 
@@ -731,7 +739,7 @@ class SampledReference:
         elif quaternions is not None:
             # padded with identities to a power of two: one compile per length bucket, not per length (the
             # tracker builds every reference it receives in its callback)
-            q = np.tile(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (max(16, 1 << (K - 1).bit_length()), 1))
+            q = np.tile(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (reference_bucket(K), 1))
             q[:K] = np.asarray(quaternions, np.float32).reshape(K, 4)
             R = np.asarray(_quats_to_rotations(jnp.asarray(q)))[:K]
         else:

@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import lie
+from .references import reference_bucket  # the length-bucket rule (references pads quaternions by it too)
 from .systems import PointMassState, RigidBodyState
 from .tracking import TrackingState
 
@@ -134,10 +135,10 @@ REPLAYED_CONFIG = ("world_frame", "body_frame", "quaternion_tolerance", "time_re
 def replayed_config(diagnostics: list[dict]) -> dict:
     """RuntimeConfig fields a tracker reported in its diagnostics (`config.<field>` values, as strings), typed;
     {} when the recording has none (bags from before the tracker reported them)."""
+    defaults = RuntimeConfig()
     for d in diagnostics:
         if all(f"config.{k}" in d for k in REPLAYED_CONFIG):
-            return {k: (float(d[f"config.{k}"]) if k in ("quaternion_tolerance", "time_reset_threshold")
-                        else d[f"config.{k}"]) for k in REPLAYED_CONFIG}
+            return {k: type(getattr(defaults, k))(d[f"config.{k}"]) for k in REPLAYED_CONFIG}
     return {}
 
 
@@ -255,13 +256,7 @@ def reference_problem(traj: ReferenceTrajectory, world_frame: str = "",
     return None, ""
 
 
-MIN_BUCKET = 16  # shortest padded reference length
 _FEASIBILITY_CHUNK = 256  # u_d samples per call of the jitted feasibility check (a fixed shape: no recompiles)
-
-
-def reference_bucket(n: int) -> int:
-    """The padded length of an n-point reference: the next power of two, at least MIN_BUCKET."""
-    return max(MIN_BUCKET, 1 << max(int(n) - 1, 0).bit_length())
 
 
 def pad_reference(ref, n: int):
@@ -436,8 +431,8 @@ class TrackerCore:
         evaluated on the padded reference in fixed-size chunks: one compile per length bucket."""
         from .references import check_feasibility
 
-        return check_feasibility(self.reference, float(np.asarray(self.reference.duration)), self.system.dt,
-                                 actions=lambda t: self._actions(self._padded, self._t0, t), chunk=_FEASIBILITY_CHUNK)
+        return check_feasibility(self.reference, actions=lambda t: self._actions(self._padded, self._t0, t),
+                                 chunk=_FEASIBILITY_CHUNK)
 
     def odometry_problem(self, odom: Odometry) -> tuple[str | None, str]:
         """(reject kind, what is wrong) for an odometry sample, or (None, "") when it is good."""
