@@ -69,7 +69,7 @@ def test_bag_opens_with_expected_topics_and_counts(flights, system):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
 
-    from eqtrack_ros.ros.bag import read_flight, typestore
+    from eqtrack_ros.ros.bag import read_flight, read_raw, typestore
 
     s = flights(system)
     bag = s["bag"]
@@ -86,6 +86,8 @@ def test_bag_opens_with_expected_topics_and_counts(flights, system):
     assert types == expected
     steps = s["steps"]
     assert counts["/odom"] == steps and counts["/clock"] == steps and counts["/reference"] == 1
+    # the recorder starts after the reference (--start-after): a bag never lacks the flight's reference
+    assert next(read_raw(bag))[0] == "/reference"
     assert counts["/cmd_wrench"] >= steps and counts["/diagnostics"] >= 1
     if system == "quadrotor":
         assert counts["/cmd_rotor_thrusts"] == counts["/cmd_wrench"]

@@ -483,3 +483,54 @@ def test_best_effort_odom_is_in_the_tracker_bag(tmp_path):
         source.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_recorder_start_after_waits_for_the_reference(tmp_path):
+    """Recorder(start_after="reference") (closed_loop's recorder): odom is not subscribed, so a publisher that
+    waits for subscribers cannot start, until the latched reference is in the bag; then it is the bag's first
+    message. An unknown start_after topic is refused."""
+    import rclpy
+    from nav_msgs.msg import Odometry
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.ros.bag import Recorder, default_topics, read_raw
+    from eqtrack_ros.ros.reference import LATCHED
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    bag = tmp_path / "bag"
+    try:
+        with pytest.raises(ValueError, match="not recorded"):
+            Recorder(tmp_path / "other", default_topics("particle"), start_after="nope", context=ctx)
+        assert not (tmp_path / "other").exists()
+        rec = Recorder(bag, default_topics("particle"), start_after="reference", context=ctx)
+        source = rclpy.create_node("source", context=ctx)
+        odom = source.create_publisher(Odometry, "odom", 10)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        for n in (rec, source):
+            ex.add_node(n)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert odom.get_subscription_count() == 0 and not rec.started
+        msg = MultiDOFJointTrajectory()
+        msg.header.frame_id = "world"
+        ref = source.create_publisher(MultiDOFJointTrajectory, "reference", LATCHED)
+        ref.publish(msg)
+        end = time.monotonic() + 30
+        while odom.get_subscription_count() < 1 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+        assert rec.started and odom.get_subscription_count() == 1
+        for k in range(1, 4):
+            odom.publish(convert.odometry_msg(k * 10_000_000, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0],
+                                              np.zeros(3), np.zeros(3)))
+        for _ in range(40):
+            ex.spin_once(timeout_sec=0.01)
+        rec.close()
+        topics = [t for t, *_ in read_raw(bag)]
+        assert topics == ["/reference", "/odom", "/odom", "/odom"], topics
+        rec.destroy_node()
+        source.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -99,12 +99,18 @@ def get_message(msgtype: str):
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
 
 
-def Recorder(path, topics, node_name: str = "recorder", best_effort=(), **node_kwargs):
+def Recorder(path, topics, node_name: str = "recorder", best_effort=(), start_after: str = "", **node_kwargs):
     """A node recording `topics` [(name, msgtype)] into a new bag at `path` (call .close() at the end).
 
     Topics named in `best_effort` are subscribed best-effort (matching best-effort and reliable writers
     alike; the tracker passes `odom` under odom_best_effort), the others reliable. The bag's metadata offers
     every topic as reliable, so a replay matches reliable and best-effort readers. `path` must not exist.
+
+    With `start_after` (a topic name in `topics`, e.g. the latched "reference"), only that topic is subscribed
+    at first; the other topics are subscribed once its first message is in the bag. A publisher that waits for
+    its subscribers (the sim waits for odom's) therefore cannot start a flight before the recorder holds the
+    reference: DDS discovery between the recorder and the reference publisher is its own race, and under load
+    it has lost to a whole 5 s lockstep flight (a bag with no reference).
     """
     from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -112,22 +118,36 @@ def Recorder(path, topics, node_name: str = "recorder", best_effort=(), **node_k
     class _Recorder(Node):
         def __init__(self):
             super().__init__(node_name, **node_kwargs)
+            names = [name for name, _ in topics]
+            if start_after and start_after not in names:
+                raise ValueError(f"start_after topic {start_after!r} is not recorded (topics: {names})")
             self.writer = BagWriter(path)
-            self._subs = []
+            first, self._pending = [], []  # _pending: subscribed once start_after has a message
             for name, msgtype in topics:
                 latched = name in LATCHED_TOPICS
-                # deep reader queues: callbacks of a node sharing the executor (the tracker) may be busy
-                reliability = ReliabilityPolicy.BEST_EFFORT if name in best_effort else ReliabilityPolicy.RELIABLE
-                qos = QoSProfile(depth=10 if latched else 1000, reliability=reliability,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
                 resolved = self.resolve_topic_name(name)
                 self.writer.add_topic(resolved, msgtype, latched)
-                sub = self.create_subscription(get_message(msgtype), name, self._callback(resolved), qos, raw=True)
-                self._subs.append(sub)
+                (self._pending if start_after and name != start_after else first).append(
+                    (name, msgtype, latched, resolved))
+            self._subs = [self._subscribe(*t) for t in first]
+            self.started = not start_after
+            if start_after:
+                self.get_logger().info(f"recording the other topics once {start_after} has a message")
+
+        def _subscribe(self, name, msgtype, latched, resolved):
+            # deep reader queues: callbacks of a node sharing the executor (the tracker) may be busy
+            reliability = ReliabilityPolicy.BEST_EFFORT if name in best_effort else ReliabilityPolicy.RELIABLE
+            qos = QoSProfile(depth=10 if latched else 1000, reliability=reliability,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            return self.create_subscription(get_message(msgtype), name, self._callback(resolved), qos, raw=True)
 
         def _callback(self, topic):
             def cb(data):
                 self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+                if not self.started:
+                    self.started = True
+                    self._subs += [self._subscribe(*t) for t in self._pending]
+                    self._pending = []
             return cb
 
         def close(self):
@@ -146,10 +166,12 @@ def record_main(argv=None):
     parser = argparse.ArgumentParser(prog="recorder")
     parser.add_argument("bag")
     parser.add_argument("--system", required=True)
+    parser.add_argument("--start-after", default="", metavar="TOPIC",
+                        help="subscribe to the other topics only once TOPIC (e.g. reference) has a message")
     args = parser.parse_args(args_ros)
     from . import run_nodes
 
-    return run_nodes("recorder", lambda: Recorder(args.bag, default_topics(args.system)),
+    return run_nodes("recorder", lambda: Recorder(args.bag, default_topics(args.system), start_after=args.start_after),
                      sys.argv if argv is None else argv, finish=lambda nodes: nodes[0].close())
 
 

@@ -132,8 +132,9 @@ def fly(args) -> dict:
         return [a for item in items for a in ("-p", item)]
 
     cmds = {
+        # the recorder subscribes to odom (which the sim waits for) only once it holds the reference
         "recorder": [sys.executable, "-m", "eqtrack_ros.ros.bag", str(bag), "--system", args.system,
-                     "--ros-args", *_params(sim_time)],
+                     "--start-after", "reference", "--ros-args", *_params(sim_time)],
         "reference": _command("reference", exe_dir) + ["--ros-args", *_params(ref_p)],
         "tracker": _command("tracker", exe_dir) + ["--ros-args", *_params(trk_p), *extra(args.tracker_param)],
         "sim": _command("sim", exe_dir) + ["--ros-args", *_params(sim_p), *extra(args.sim_param)],
