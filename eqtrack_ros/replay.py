@@ -27,18 +27,30 @@ WRENCH_CHANNELS = ("torque_x", "torque_y", "torque_z", "force_x", "force_y", "fo
 
 @dataclass
 class RecordedFlight:
-    """One vehicle's flight as the bag holds it (runtime conventions), with recorder log times (ns)."""
+    """One vehicle's flight as the bag holds it (runtime conventions); each `*_log_ns` list holds the recorder
+    log times (ns) of the messages in the list before it. Read by `load_flight` (also `ros.bag.read_flight`)."""
 
     bag: Bag
     namespace: str
-    system_name: str
+    system_name: str  # '' when a lenient read could not tell
     controller_name: str  # from the tracker's diagnostics ('' when none were recorded)
-    odometry: list = field(default_factory=list)  # (log_ns, runtime.Odometry)
-    references: list = field(default_factory=list)  # (log_ns, runtime.ReferenceTrajectory)
-    wrench: list = field(default_factory=list)  # (log_ns, stamp_ns, torque (3,), force (3,))
-    rotors: list = field(default_factory=list)  # (log_ns, thrusts (4,))
+    odometry: list = field(default_factory=list)  # runtime.Odometry
+    odometry_log_ns: list = field(default_factory=list)
+    references: list = field(default_factory=list)  # runtime.ReferenceTrajectory, in the order received
+    reference_log_ns: list = field(default_factory=list)
+    wrench_stamps_ns: list = field(default_factory=list)  # the odometry stamp each cmd_wrench answers
+    wrench_torque: list = field(default_factory=list)  # (3,) body torque per cmd_wrench
+    wrench_force: list = field(default_factory=list)  # (3,) body force per cmd_wrench
+    wrench_log_ns: list = field(default_factory=list)
+    rotors: list = field(default_factory=list)  # (4,) thrusts per cmd_rotor_thrusts (quadrotor)
+    rotor_log_ns: list = field(default_factory=list)
     diagnostics: list = field(default_factory=list)  # dict of key/values per status
-    counts: dict = field(default_factory=dict)
+    counts: dict = field(default_factory=dict)  # messages read per topic (every topic of the bag)
+
+    @property
+    def reference(self):
+        """The last reference received (what the tracker flew at the end), or None."""
+        return self.references[-1] if self.references else None
 
 
 def find_namespace(bag: Bag, namespace: str | None) -> str:
@@ -60,13 +72,21 @@ def _listing(bag: Bag) -> str:
     return ", ".join(f"{t.name} ({t.msgtype}, {t.count})" for t in bag.topics) or "no topics"
 
 
-def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "") -> RecordedFlight:
-    """Read odometry, reference, commands and diagnostics; BagError naming what is missing."""
+def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", strict: bool = True) -> RecordedFlight:
+    """Read one vehicle's odometry, reference, commands and diagnostics from an opened bag.
+
+    `namespace` None finds the one vehicle whose `odom` the bag holds. `strict` (replay) raises BagError
+    naming what is missing: odom, reference or cmd_wrench without messages, no system named by `system_name`
+    or the tracker's diagnostics, a quadrotor flight without rotor thrusts. `strict=False` (tests, closed_loop's
+    summary) reads whatever is there."""
     from .ros import convert
 
-    ns = find_namespace(bag, namespace)
+    if strict or namespace is None:
+        ns = find_namespace(bag, namespace)
+    else:
+        ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
     names = {f"{ns}/{k}": k for k in TYPES}
-    for key in ("odom", "reference", "cmd_wrench"):
+    for key in ("odom", "reference", "cmd_wrench") if strict else ():
         t = bag.topic(f"{ns}/{key}")
         if t is None or t.msgtype != TYPES[key]:
             got = "missing" if t is None else f"of type {t.msgtype}"
@@ -74,21 +94,27 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "") -
                            f"{_listing(bag)}")
     flight = RecordedFlight(bag=bag, namespace=ns, system_name=system_name, controller_name="")
     hardware = set()
-    for m in bag.messages(list(names)):
-        key = names[m.topic]
-        if m.msgtype != TYPES[key]:
-            continue
+    for m in bag.messages():
         flight.counts[m.topic] = flight.counts.get(m.topic, 0) + 1
+        key = names.get(m.topic)
+        if key is None or m.msgtype != TYPES[key]:
+            continue
         msg = bag.deserialize(m.data, m.msgtype)
         if key == "odom":
-            flight.odometry.append((m.log_time_ns, convert.odometry_from_msg(msg)))
+            flight.odometry.append(convert.odometry_from_msg(msg))
+            flight.odometry_log_ns.append(m.log_time_ns)
         elif key == "reference":
-            flight.references.append((m.log_time_ns, convert.reference_from_msg(msg)))
+            flight.references.append(convert.reference_from_msg(msg))
+            flight.reference_log_ns.append(m.log_time_ns)
         elif key == "cmd_wrench":
             stamp, torque, force = convert.wrench_from_msg(msg)
-            flight.wrench.append((m.log_time_ns, stamp, torque, force))
+            flight.wrench_stamps_ns.append(stamp)
+            flight.wrench_torque.append(torque)
+            flight.wrench_force.append(force)
+            flight.wrench_log_ns.append(m.log_time_ns)
         elif key == "cmd_rotor_thrusts":
-            flight.rotors.append((m.log_time_ns, convert.rotors_from_msg(msg)))
+            flight.rotors.append(convert.rotors_from_msg(msg))
+            flight.rotor_log_ns.append(m.log_time_ns)
         else:
             for st in msg.status:
                 values = {kv.key: kv.value for kv in st.values}
@@ -96,14 +122,17 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "") -
                 if st.hardware_id:
                     hardware.add(st.hardware_id)
                 flight.controller_name = values.get("controller", flight.controller_name)
-    for key, rows in (("odom", flight.odometry), ("reference", flight.references), ("cmd_wrench", flight.wrench)):
+    if not flight.system_name and len(hardware) == 1:
+        flight.system_name = hardware.pop()
+    if not strict:
+        return flight
+    for key, rows in (("odom", flight.odometry), ("reference", flight.references),
+                      ("cmd_wrench", flight.wrench_stamps_ns)):
         if not rows:
             raise BagError(f"{bag.path}: needed topic '{ns}/{key}' holds no messages")
     if not flight.system_name:
-        if len(hardware) != 1:
-            raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
-                           f"{sorted(hardware) or 'none'}); pass --system")
-        flight.system_name = hardware.pop()
+        raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
+                       f"{sorted(hardware) or 'none'}); pass --system")
     if flight.system_name == "quadrotor" and not flight.rotors:
         raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' (quadrotor rotor thrusts) holds no messages")
     return flight
@@ -141,19 +170,19 @@ def recompute(system, controller, flight: RecordedFlight):
     gets the first odometry's frame ids and the default tolerances. Staleness does not apply offline."""
     from .runtime import RuntimeConfig, TrackerCore, replayed_config
 
-    first = flight.odometry[0][1]
+    first = flight.odometry[0]
     checks = replayed_config(flight.diagnostics) or {"world_frame": first.frame_id,
                                                       "body_frame": first.child_frame_id}
     core = TrackerCore(system, controller, RuntimeConfig(stale_timeout=math.inf, **checks))
     # reference before odometry at equal log times: the sim starts only once the reference is out
-    events = sorted([(t, 0, i) for i, (t, _) in enumerate(flight.references)]
-                    + [(t, 1, i) for i, (t, _) in enumerate(flight.odometry)])
+    events = sorted([(t, 0, i) for i, t in enumerate(flight.reference_log_ns)]
+                    + [(t, 1, i) for i, t in enumerate(flight.odometry_log_ns)])
     out = []
     for t, kind, i in events:
         if kind == 0:
-            core.set_reference(flight.references[i][1])
+            core.set_reference(flight.references[i])
         else:
-            odom = flight.odometry[i][1]
+            odom = flight.odometry[i]
             cmd, _ = core.on_odometry(odom, t * 1e-9)
             out.append((odom, cmd))
     return out, core
@@ -172,12 +201,14 @@ def recorded_commands(flight: RecordedFlight):
     rotors = None
     system = make_system(flight.system_name)
     if flight.system_name == "quadrotor":
-        if len(flight.rotors) == len(flight.wrench):
-            rotors = [u for _, u in flight.rotors]
+        if len(flight.rotors) == len(flight.wrench_stamps_ns):
+            rotors = flight.rotors
         else:
-            notes.append(f"{len(flight.rotors)} rotor messages for {len(flight.wrench)} wrenches: rotors not compared")
+            notes.append(f"{len(flight.rotors)} rotor messages for {len(flight.wrench_stamps_ns)} wrenches: "
+                         "rotors not compared")
     out, duplicates = {}, 0
-    for k, (log_ns, stamp, torque, force) in enumerate(flight.wrench):
+    for k, (log_ns, stamp, torque, force) in enumerate(zip(flight.wrench_log_ns, flight.wrench_stamps_ns,
+                                                            flight.wrench_torque, flight.wrench_force)):
         if stamp in out:
             duplicates += 1  # e.g. a failsafe tick at an odometry stamp: keep the first (the answer)
             continue
@@ -234,7 +265,7 @@ def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
     u_diff = (series["new_u"] - series["rec_u"]) if len(series["new_u"]) else np.zeros((0,))
     report = {
         "compared": len(series["t"]),
-        "recorded": len(flight.wrench),
+        "recorded": len(flight.wrench_stamps_ns),
         "odometry": len(recomputed),
         "recorded_without_recomputed": unanswered_recorded,  # the node answered, TrackerCore rejected
         "recomputed_without_recorded": unanswered_new,  # TrackerCore answered, nothing on the wire
@@ -253,7 +284,7 @@ def tracking_errors(system, flight: RecordedFlight):
     """(times, x, x_d) over the odometry inside the (last) reference's span, as closed_loop computes them."""
     from .metrics import odometry_errors
 
-    return odometry_errors(system, [o for _, o in flight.odometry], flight.references[-1][1])
+    return odometry_errors(system, flight.odometry, flight.reference)
 
 
 def latency(flight: RecordedFlight, recorded) -> dict:
@@ -264,7 +295,8 @@ def latency(flight: RecordedFlight, recorded) -> dict:
     if diag:
         out["tracker_ms"] = {k: float(diag[-1][f"latency_ms.{k}"]) for k in keys}
         out["tracker_max_ms_over_flight"] = max(float(d["latency_ms.max"]) for d in diag)
-    delays = [(recorded[o.stamp_ns][0] - t) * 1e-6 for t, o in flight.odometry if o.stamp_ns in recorded]
+    delays = [(recorded[o.stamp_ns][0] - t) * 1e-6 for t, o in zip(flight.odometry_log_ns, flight.odometry)
+              if o.stamp_ns in recorded]
     if delays:
         d = np.asarray(delays)
         out["log_delay_ms"] = {"p50": float(np.percentile(d, 50)), "p99": float(np.percentile(d, 99)),

@@ -111,7 +111,7 @@ def test_offline_replay_detects_a_changed_controller():
     scaled = Controller(name="scaled", system=system, command=lambda s: 0.9 * ctrl.command(s))
     report, series = compare(system, flight, recompute(system, scaled, flight)[0])
     recorded, _, _ = recorded_commands(flight)
-    rec_u = np.stack([recorded[o.stamp_ns][1] for _, o in flight.odometry])
+    rec_u = np.stack([recorded[o.stamp_ns][1] for o in flight.odometry])
     assert report["compared"] == len(flight.odometry)
     assert report["actuator"]["max_abs"] > 100 * tolerance("particle")
     # the reported maximum is the true maximum over the paired series
@@ -533,7 +533,7 @@ def test_online_replay_into_running_trackers(tmp_path):
         odoms = {s: player(s, "odom", "--rate", "0.5") for s in SYSTEMS}
         for s in SYSTEMS:
             wait_ok(s, "odom", odoms[s])
-        expected = {s: len({st for _, st, _, _ in flights[s].wrench}) for s in SYSTEMS}  # one per odometry
+        expected = {s: len(set(flights[s].wrench_stamps_ns)) for s in SYSTEMS}  # one per odometry
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline and any(
                 len(listener.messages(f"/{s}/cmd_wrench")) < expected[s] for s in SYSTEMS):
@@ -552,11 +552,12 @@ def test_online_replay_into_running_trackers(tmp_path):
             by_stamp.setdefault(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, (k, m))
         rotors = [np.asarray(deserialize_message(d, Float64MultiArray).data)
                   for d in listener.messages("/quadrotor/cmd_rotor_thrusts")] if s == "quadrotor" else None
-        missing = [st for _, st, _, _ in flight.wrench if st not in by_stamp]
-        assert not missing, f"{s}: {len(missing)} of {len(flight.wrench)} recorded stamps unanswered; " \
+        missing = [st for st in flight.wrench_stamps_ns if st not in by_stamp]
+        assert not missing, f"{s}: {len(missing)} of {len(flight.wrench_stamps_ns)} recorded stamps unanswered; " \
                             + (tmp_path / f"tracker-{s}.log").read_text()[-3000:]
         worst, seen = 0.0, set()
-        for i, (_, stamp, torque, force) in enumerate(flight.wrench):
+        recorded = zip(flight.wrench_stamps_ns, flight.wrench_torque, flight.wrench_force)
+        for i, (stamp, torque, force) in enumerate(recorded):
             if stamp in seen:  # a failsafe tick after the recorded flight, stamped like its last odometry
                 continue
             seen.add(stamp)
@@ -565,7 +566,7 @@ def test_online_replay_into_running_trackers(tmp_path):
             got = np.array([w.torque.x, w.torque.y, w.torque.z, w.force.x, w.force.y, w.force.z])
             worst = max(worst, float(np.abs(got - np.concatenate([torque, force])).max()))
             if rotors is not None:  # sent together: the k-th rotor message goes with the k-th wrench
-                worst = max(worst, float(np.abs(rotors[k] - flight.rotors[i][1]).max()))
+                worst = max(worst, float(np.abs(rotors[k] - flight.rotors[i]).max()))
         assert worst <= tol, (s, worst, tol)
 
 
@@ -717,8 +718,8 @@ def test_offline_recompute_applies_the_recorded_trackers_input_checks():
             diag = [{k: str(v) for k, v in status.items()}]  # as KeyValue strings on the wire
             assert replayed_config(diag)["quaternion_tolerance"] == tolerance
         return RecordedFlight(bag=None, namespace="", system_name="particle", controller_name="pd",
-                              odometry=[(k * 1000, o) for k, o in enumerate(odo)], references=[(0, traj)],
-                              diagnostics=diag)
+                              odometry=odo, odometry_log_ns=[k * 1000 for k in range(len(odo))],
+                              references=[traj], reference_log_ns=[0], diagnostics=diag)
 
     for tolerance, accepted in ((0.1, True), (0.05, False), (None, False)):
         out, core = recompute(system, ctrl, flight(tolerance))

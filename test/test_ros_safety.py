@@ -211,7 +211,7 @@ def test_sigterm_finalises_the_tracker_bag(graph):
     on_wire = [convert.time_ns(m.header.stamp) for _, m in g["wrench"]]
     # everything that was on the wire, rejected inputs included (replay needs them)
     assert [o.stamp_ns for o in flight.odometry] == g["sent"]
-    assert flight.references == g.get("references", 0) and len(g["sent"]) >= 10
+    assert len(flight.references) == g.get("references", 0) and len(g["sent"]) >= 10
     assert base + 9 * 20_000_000 in set(flight.wrench_stamps_ns)
     # at most the messages of the last control period may be missing from the bag
     missing = [s for s in on_wire if s not in set(flight.wrench_stamps_ns)]

@@ -6,19 +6,17 @@ type store), so `ros2 bag info/play`, Foxglove, rosbags' AnyReader and mcap's re
 as received, stamped with the node's clock (sim time under use_sim_time, as `ros2 bag record
 --use-sim-time`). `record_main` is the stand-alone recorder; SIGINT/SIGTERM close the bag cleanly.
 
-Reading (for closed_loop's summary and for replay, issue 6): `read_messages` yields deserialized
-messages in log-time order; `read_flight` collects odometry, reference, commands and diagnostics of a
-flight into arrays with the runtime's conventions.
+Reading goes through one stack, `bagfile.open_bag` (checks naming the file, crash recovery):
+`read_messages` yields deserialized messages in log-time order, `read_raw` the serialized bytes, and
+`read_flight` is `replay.load_flight` read leniently (odometry, references, commands and diagnostics in
+the runtime's conventions, with their log times).
 """
 
 from __future__ import annotations
 
 import functools
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
 
 STORAGE = "mcap"
 VERSION = 9
@@ -183,69 +181,29 @@ class BagError(RuntimeError):
 
 
 def read_messages(path, topics=None):
-    """Yield (topic, msgtype, log_time_ns, message) in log-time order (rosbags AnyReader)."""
-    from rosbags.highlevel import AnyReader
+    """Yield (topic, msgtype, log_time_ns, message) in log-time order (bagfile.open_bag's checks apply)."""
+    from ..bagfile import open_bag
 
-    store = typestore()
-    with AnyReader([Path(path)], default_typestore=store) as reader:
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        for conn, t, raw in reader.messages(connections=conns):
-            yield conn.topic, conn.msgtype, t, reader.deserialize(raw, conn.msgtype)
+    bag = open_bag(path)
+    for m in bag.messages(topics):
+        yield m.topic, m.msgtype, m.log_time_ns, bag.deserialize(m.data, m.msgtype)
 
 
 def read_raw(path, topics=None):
     """Yield (topic, msgtype, log_time_ns, serialized bytes) as recorded (for republishing unchanged)."""
-    from rosbags.highlevel import AnyReader
+    from ..bagfile import open_bag
 
-    with AnyReader([Path(path)], default_typestore=typestore()) as reader:
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
-        for conn, t, raw in reader.messages(connections=conns):
-            yield conn.topic, conn.msgtype, t, raw
+    for m in open_bag(path).messages(topics):
+        yield m.topic, m.msgtype, m.log_time_ns, m.data
 
 
-@dataclass
-class Flight:
-    """What one vehicle's bag holds, as arrays (runtime conventions)."""
+def read_flight(path, namespace: str = ""):
+    """A flight from a bag written by the recorder (topics under `namespace`), read leniently: whatever is
+    there (replay.RecordedFlight; `replay.load_flight` is the one reader, strict for offline replay)."""
+    from ..bagfile import open_bag
+    from ..replay import load_flight
 
-    odometry: list = field(default_factory=list)  # runtime.Odometry
-    reference: object = None  # runtime.ReferenceTrajectory (the last one received)
-    references: int = 0
-    wrench_stamps_ns: list = field(default_factory=list)
-    wrench_torque: list = field(default_factory=list)
-    wrench_force: list = field(default_factory=list)
-    rotors: list = field(default_factory=list)
-    diagnostics: list = field(default_factory=list)  # dict of key/values per message
-    clock: int = 0
-    counts: dict = field(default_factory=dict)
-
-
-def read_flight(path, namespace: str = "") -> Flight:
-    """Collect a flight from a bag written by the recorder (topics under `namespace`)."""
-    from . import convert
-
-    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
-    name = {t: f"{ns}/{t}" for t, _ in (ODOM, REFERENCE, WRENCH, ROTORS, DIAGNOSTICS)}
-    flight = Flight()
-    for topic, _, _, msg in read_messages(path):
-        flight.counts[topic] = flight.counts.get(topic, 0) + 1
-        if topic == name["odom"]:
-            flight.odometry.append(convert.odometry_from_msg(msg))
-        elif topic == name["reference"]:
-            flight.reference = convert.reference_from_msg(msg)
-            flight.references += 1
-        elif topic == name["cmd_wrench"]:
-            stamp, torque, force = convert.wrench_from_msg(msg)
-            flight.wrench_stamps_ns.append(stamp)
-            flight.wrench_torque.append(torque)
-            flight.wrench_force.append(force)
-        elif topic == name["cmd_rotor_thrusts"]:
-            flight.rotors.append(np.asarray(msg.data, np.float64))
-        elif topic == name["diagnostics"]:
-            for st in msg.status:
-                flight.diagnostics.append({kv.key: kv.value for kv in st.values})
-        elif topic == "/clock":
-            flight.clock += 1
-    return flight
+    return load_flight(open_bag(path), namespace, strict=False)
 
 
 if __name__ == "__main__":
