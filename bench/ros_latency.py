@@ -1,6 +1,7 @@
 """ROS runtime benchmarks (issue 5, section 8): numbers for BENCHMARKS.md, never pass/fail.
 
   .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--echo] [--json OUT]
+                                       [--log-bag] [--rates HZ ...] [--skip step latency rtf]
 
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
    policy, lift, clip), after warm-up, per system;
@@ -88,7 +89,7 @@ def echo_node_main():
     return run_nodes("echo", build)
 
 
-def bench_latency(system_name, rate_hz, duration, echo=False):
+def bench_latency(system_name, rate_hz, duration, echo=False, log_bag=""):
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -102,7 +103,8 @@ def bench_latency(system_name, rate_hz, duration, echo=False):
     system = make_system(system_name)
     ctrl = controller_for(system_name)
     cmd = ([sys.executable, __file__, "--echo-node"] if echo else
-           [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"])
+           [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"]
+           + (["-p", f"log_bag:={log_bag}"] if log_bag else []))
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     node = rclpy.create_node(f"latency_bench_{system_name}")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -150,7 +152,8 @@ def bench_latency(system_name, rate_hz, duration, echo=False):
         node.destroy_node()
     lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
     missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
-    return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl, "latency_ms": stats(lat),
+    return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
+            "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
             "missed_periods": missed, "odometry_sent": len(sent), "answered": len(lat)}
 
 
@@ -175,6 +178,9 @@ def main():
                     help="also measure an rclpy echo node at 100 Hz (the transport + executor floor)")
     ap.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", default="")
+    ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
+    ap.add_argument("--rates", nargs="+", type=float, default=None,
+                    help="latency: odometry rates [Hz] (default: the control rate and 100)")
     args = ap.parse_args()
     if args.echo_node:
         sys.exit(echo_node_main())
@@ -199,7 +205,11 @@ def main():
             res["latency"] = {}
             for s in args.latency_systems:
                 control_rate = 1.0 / make_system(s).dt
-                res["latency"][s] = [bench_latency(s, r, args.duration) for r in sorted({control_rate, 100.0})]
+                rates = sorted(set(args.rates) if args.rates else {control_rate, 100.0})
+                with tempfile.TemporaryDirectory() as tmp:
+                    res["latency"][s] = [bench_latency(s, r, args.duration,
+                                                       log_bag=str(Path(tmp) / f"{s}-{r:g}") if args.log_bag else "")
+                                         for r in rates]
                 print(json.dumps(res["latency"][s], indent=1), flush=True)
             if args.echo:
                 res["latency_echo"] = bench_latency(args.latency_systems[0], 100.0, args.duration, echo=True)
