@@ -59,7 +59,8 @@ PARAMETERS = (
      "flights with the same seed differ)"),
     ("min_subscribers", 1, _I, "start once odom has this many matched subscribers (closed_loop: tracker + "
      "recorder)"),
-    ("min_clock_subscribers", 0, _I, "start once /clock has this many matched subscribers (closed_loop: 2)"),
+    ("min_clock_subscribers", 0, _I, "start once /clock has this many matched subscribers (closed_loop: 3, the tracker's and recorder's "
+     "sim-time clocks and the recorder's bag)"),
     ("min_command_subscribers", 0, _I, "with wait_for_tracker: start once the tracker's diagnostics report this "
      "many matched subscribers on each command topic (closed_loop: sim + recorder, so the bag misses none)"),
     ("start_delay", 0.5, _D, "s (wall) to wait after everything is connected, before the first step"),

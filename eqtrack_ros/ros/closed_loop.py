@@ -115,8 +115,9 @@ def fly(args) -> dict:
     sim_p = {"system": args.system, "lockstep": args.lockstep, "real_time_factor": rtf,
              "duration": args.duration, "seed": args.seed, "initial_offset": list(args.offset),
              "stats_file": str(stats_file),
-             # odom and /clock reach tracker and recorder, commands reach sim and recorder, before step 0
-             "min_subscribers": 2, "min_clock_subscribers": 2, "min_command_subscribers": 2,
+             # odom reaches tracker and recorder, /clock the tracker's and recorder's sim-time clocks and the
+             # recorder's bag, commands reach sim and recorder, before step 0
+             "min_subscribers": 2, "min_clock_subscribers": 3, "min_command_subscribers": 2,
              "wait_for_tracker": True}  # the first odometry must not beat the reference to the tracker
     ref_p = {"system": args.system, "seed": args.seed, "duration": args.duration, "start_time": 0.0,
              "file": args.reference_file}
