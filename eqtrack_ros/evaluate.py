@@ -368,7 +368,8 @@ def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
     for ax, group in zip(axes[0], groups):
         for k, style in zip(group, ("-", "-")):
             e = np.sqrt(ev.sq[k][s])  # (N, T)
-            mu, sd = e.mean(0), e.std(0)
+            with np.errstate(invalid="ignore", over="ignore"):  # a diverged rollout (inf) leaves a gap, no warning
+                mu, sd = e.mean(0), e.std(0)
             ls = "--" if k in ("rotation_rad", "angular_velocity_rad_s") else style
             (line,) = ax.plot(ev.times, mu, ls, lw=1.0, label=LABELS[k])
             # ± 1 std band; on the log axis its lower edge is clipped at mean / 10
@@ -386,8 +387,15 @@ def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
     return path
 
 
-def write_json(ev: Evaluation, path) -> dict:
+TIMING_KEYS = ("compile_s", "run_s", "wall_s")  # protocol entries that are measurements of this run, not results
+
+
+def write_json(ev: Evaluation, path, timings: bool = True) -> dict:
+    """ev.summary() as strict JSON at `path` (parents created); `timings=False` leaves out the protocol's
+    TIMING_KEYS, so a regenerated file (eqtrack report's results/*.json) differs only where results do."""
     out = ev.summary()
+    if not timings:
+        out["protocol"] = {k: v for k, v in out["protocol"].items() if k not in TIMING_KEYS}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2, allow_nan=False) + "\n")

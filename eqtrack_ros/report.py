@@ -138,7 +138,7 @@ def record_evaluation(ev, paths) -> list[Path]:
     summary = ev.summary()
     per = summary["per_seed"]
     index = {s: i for i, s in enumerate(per["seeds"])}
-    protocol = {k: v for k, v in summary["protocol"].items() if k != "wall_s"}
+    protocol = {k: v for k, v in summary["protocol"].items() if k not in evaluate.TIMING_KEYS}
     written = []
     for path in dict.fromkeys(Path(p) for p in paths):
         path = path.with_suffix(".json")
@@ -161,7 +161,7 @@ def record_evaluation(ev, paths) -> list[Path]:
 def _finish(ev, kind, name, source, figures: Path, log):
     s = ev.system.name
     stem = f"{s}_{name}"
-    summary = evaluate.write_json(ev, figures / f"{stem}.json")
+    summary = evaluate.write_json(ev, figures / f"{stem}.json", timings=False)  # timings: RESULTS.md only
     plot = evaluate.plot_errors(ev, figures / f"eval_{stem}.png",
                                 title=f"{s} / {name}: best seed, mean ± std over {ev.n_trajectories} references")
     log(f"  {s}/{name}: r {_num(summary['rms']['position_cm']['mean'], '.3g')} cm ({ev.info['wall_s']:.1f} s)")
@@ -338,8 +338,10 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20
         L.append("")
     text = "\n".join(L) + "\n"
     out.write_text(text)
-    rows_json = {s: [{k: v for k, v in r.items() if k != "plot"} | ({"plot": _rel(r["plot"])} if "plot" in r else {})
-                     for r in rows] for s, (_, rows) in results.items()}
+    # no timings (they are RESULTS.md's evaluation-speed lines): a regenerated report.json changes only with results
+    rows_json = {s: [{k: v for k, v in r.items() if k not in ("plot", "wall_s")}
+                     | ({"plot": _rel(r["plot"])} if "plot" in r else {}) for r in rows]
+                 for s, (_, rows) in results.items()}
     # strict JSON: non-finite numbers as null (what the per-row summaries already hold)
     (figures / "report.json").write_text(json.dumps(evaluate.json_safe(rows_json), indent=2, default=str,
                                                     allow_nan=False) + "\n")

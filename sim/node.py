@@ -412,7 +412,7 @@ def main(args=None):
                 json.dump(nodes[0].stats(), fh, indent=2, allow_nan=False)  # valid JSON: null, never NaN
 
     # any error while building is bad configuration (unknown system, bad parameter): message, exit 2
-    return run_nodes("sim", SimNode, args, until=lambda node: node.finished, finish=finish)
+    return run_nodes("sim", SimNode, args, until=lambda node: node.finished, finish=finish, parameters=PARAMETERS)
 
 
 if __name__ == "__main__":

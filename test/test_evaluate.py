@@ -339,4 +339,11 @@ def test_report_records_each_seeds_evaluation_in_its_policy_file(tmp_path):
         assert e["rms"]["position_cm"] == per["rms"]["position_cm"][i]
         assert e["rms_settled"]["position_cm"] == per["rms_settled"]["position_cm"][i]  # None: < 10 s
         assert e["protocol"]["duration_s"] == pytest.approx(3.0)
+        # no timings in shipped files: regenerating the report changes them only where results change
+        assert not set(evaluate.TIMING_KEYS) & set(e["protocol"]), e["protocol"]
     assert per["rms"]["position_cm"][0] != per["rms"]["position_cm"][1]
+    assert set(evaluate.TIMING_KEYS) & set(ev.summary()["protocol"])  # measured, and kept by `eqtrack evaluate`
+    kept = evaluate.write_json(ev, tmp_path / "kept.json")
+    dropped = evaluate.write_json(ev, tmp_path / "dropped.json", timings=False)
+    assert {"compile_s", "run_s"} <= set(kept["protocol"]) and not set(evaluate.TIMING_KEYS) & set(dropped["protocol"])
+    assert json.loads((tmp_path / "dropped.json").read_text())["protocol"] == dropped["protocol"]

@@ -161,3 +161,27 @@ def test_bad_sim_parameters_exit_2_with_message():
         if proc.returncode != 2 or expect not in err or not err.startswith("sim: error:"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
     assert not failures, "\n".join(failures)
+
+
+def test_node_help_lists_every_parameter():
+    """`tracker/sim/reference --help` (and -h) print usage and every declared parameter with its type and
+    default, exit 0, and start no ROS graph."""
+    from eqtrack_ros.ros import reference, tracker
+    from eqtrack_sim import node as sim
+
+    env = ros_env()
+    tables = {"tracker": tracker.PARAMETERS, "sim": sim.PARAMETERS, "reference": reference.PARAMETERS}
+    procs = {(exe, flag): subprocess.Popen([str(BIN / exe), flag], env=env, text=True, stdout=subprocess.PIPE,
+                                           stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+             for exe in tables for flag in ("--help", "-h")}
+    outs = {}
+    for (exe, flag), proc in procs.items():
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, (exe, flag, err)
+        assert out.startswith(f"usage: {exe} [--ros-args"), out
+        listed = re.findall(r"^  (\w+) \((string|double|integer|bool|double\[\])", out, re.M)
+        assert [name for name, _ in listed] == [name for name, *_ in tables[exe]], (exe, out)
+        outs[exe, flag] = out
+    assert "\n  stale_timeout (double, 0.5): s (steady clock)" in outs["tracker", "--help"]
+    assert "\n  initial_offset (double[], [0.0, 0.0, 0.0]): m" in outs["sim", "-h"]
+    assert "\n  odom_best_effort (bool, false): " in outs["tracker", "-h"]

@@ -106,7 +106,7 @@ def register(sub) -> None:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("report", help="regenerate RESULTS.md: Table I (ours vs the paper), Fig. 1 panels, error plots")
-    p.add_argument("--out", default="RESULTS.md")
+    p.add_argument("--out", default="RESULTS.md", help="the Markdown report to write (default RESULTS.md)")
     p.add_argument("--figures", default="results", help="where PNGs and per-row JSON go (default results/)")
     p.add_argument("--runs", help="a root with <system>/<variant>/seed_<k>.json holding every seed (default: "
                                   "policies/<system>/<variant>/ if present, else the shipped best-seed policy); "

@@ -70,19 +70,46 @@ def interrupted_by_signal_is_done():
             raise
 
 
-def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,)) -> int:
+def parameters_help(prog: str, parameters) -> str:
+    """`prog --help`: usage and the node's parameter table [(name, default, ParameterType, description)]."""
+    from rcl_interfaces.msg import ParameterType as T
+
+    kinds = {T.PARAMETER_STRING: "string", T.PARAMETER_DOUBLE: "double", T.PARAMETER_INTEGER: "integer",
+             T.PARAMETER_BOOL: "bool", T.PARAMETER_DOUBLE_ARRAY: "double[]", T.PARAMETER_STRING_ARRAY: "string[]",
+             T.PARAMETER_INTEGER_ARRAY: "integer[]", T.PARAMETER_BOOL_ARRAY: "bool[]"}
+
+    def shown(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        return repr(v) if isinstance(v, str) else str(list(v) if isinstance(v, tuple) else v)
+
+    lines = [f"usage: {prog} [--ros-args [-p NAME:=VALUE ...] [--params-file FILE] [-r __ns:=/NS] ...]", "",
+             "parameters (name, type, default: description):"]
+    for name, default, ptype, text in parameters:
+        lines.append(f"  {name} ({kinds.get(ptype, '?')}, {shown(default)}): {text}")
+    return "\n".join(lines)
+
+
+def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,),
+              parameters=None) -> int:
     """The main() of every node executable: init, build, spin, and always finalise and shut down.
 
     build() -> a node or a list of nodes (the first is the main one); an exception of `startup_errors`
     while building is bad configuration: `prog: error: ...` on stderr and exit code 2. Spins them on
     make_executor() until SIGINT/SIGTERM (exit 0, see interrupted_by_signal_is_done), or until the future
     `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
-    statistics), on every exit path.
+    statistics), on every exit path. With `parameters` (the node's table), `-h`/`--help` before any
+    `--ros-args` prints parameters_help and exits 0 without starting ROS.
     """
     import sys
 
     import rclpy
 
+    argv = list(sys.argv if args is None else args)
+    own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if parameters is not None and ("-h" in own or "--help" in own):
+        print(parameters_help(prog, parameters))
+        return 0
     enable_compile_cache()
     synchronous_dispatch()
     rclpy.init(args=args)

@@ -58,7 +58,7 @@ def main(args=None):
     from . import run_nodes
 
     # unknown system, bad or infeasible file: message and exit code 2
-    return run_nodes("reference", ReferenceNode, args)
+    return run_nodes("reference", ReferenceNode, args, parameters=PARAMETERS)
 
 
 if __name__ == "__main__":

@@ -223,7 +223,7 @@ def main(args=None):
         if nodes[0].recorder is not None:
             nodes[0].recorder.close()  # the bag is final before the process goes
 
-    return run_nodes("tracker", build, args, finish=finish, startup_errors=(StartupError,))
+    return run_nodes("tracker", build, args, finish=finish, startup_errors=(StartupError,), parameters=PARAMETERS)
 
 
 if __name__ == "__main__":
