@@ -87,6 +87,9 @@ def finite(value) -> bool:
     return value is not None and math.isfinite(value)
 
 
+TIMING_KEYS = ("compile_s", "run_s", "wall_s")  # protocol entries that are measurements of this run, not results
+
+
 @dataclass
 class Evaluation:
     """Squared errors sq[field] of shape (seeds, trajectories, T) on times (T,), plus what produced them."""
@@ -130,8 +133,11 @@ class Evaluation:
         r = self.seed_rms()["position_cm"]
         return int(np.argmin(np.where(np.isfinite(r), r, np.inf)))
 
-    def summary(self) -> dict:
-        """The documented JSON object (plus per-seed values and the protocol); non-finite values are None."""
+    def summary(self, timings: bool = True) -> dict:
+        """The documented JSON object (plus per-seed values and the protocol); non-finite values are None.
+        `timings=False` leaves out the protocol's TIMING_KEYS (measurements of this run, not results), so a
+        regenerated file (eqtrack report's results/*.json, the policies' `evaluation`) differs only where
+        results do."""
         bound = self.system.profile.termination.max_position_error
         return json_safe({
             "system": self.system.name,
@@ -151,7 +157,7 @@ class Evaluation:
                 "dt_s": float(self.system.dt),
                 "settle_s": self.settle_s,
                 "settled_samples": int(np.sum(self._mask(True))),
-                **self.info,
+                **{k: v for k, v in self.info.items() if timings or k not in TIMING_KEYS},
             },
         })
 
@@ -387,15 +393,9 @@ def plot_errors(ev: Evaluation, path, title: str | None = None) -> Path:
     return path
 
 
-TIMING_KEYS = ("compile_s", "run_s", "wall_s")  # protocol entries that are measurements of this run, not results
-
-
 def write_json(ev: Evaluation, path, timings: bool = True) -> dict:
-    """ev.summary() as strict JSON at `path` (parents created); `timings=False` leaves out the protocol's
-    TIMING_KEYS, so a regenerated file (eqtrack report's results/*.json) differs only where results do."""
-    out = ev.summary()
-    if not timings:
-        out["protocol"] = {k: v for k, v in out["protocol"].items() if k not in TIMING_KEYS}
+    """ev.summary(timings) as strict JSON at `path` (parents created)."""
+    out = ev.summary(timings)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=2, allow_nan=False) + "\n")

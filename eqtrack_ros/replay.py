@@ -45,7 +45,7 @@ class RecordedFlight:
     rotors: list = field(default_factory=list)  # (4,) thrusts per cmd_rotor_thrusts (quadrotor)
     rotor_log_ns: list = field(default_factory=list)
     diagnostics: list = field(default_factory=list)  # dict of key/values per status
-    counts: dict = field(default_factory=dict)  # messages read per topic (every topic of the bag)
+    counts: dict = field(default_factory=dict)  # messages per topic, every topic of the bag (Bag.topics)
 
     @property
     def reference(self):
@@ -92,12 +92,12 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", s
             got = "missing" if t is None else f"of type {t.msgtype}"
             raise BagError(f"{bag.path}: needed topic '{ns}/{key}' ({TYPES[key]}) is {got}; the bag holds: "
                            f"{_listing(bag)}")
-    flight = RecordedFlight(bag=bag, namespace=ns, system_name=system_name, controller_name="")
+    flight = RecordedFlight(bag=bag, namespace=ns, system_name=system_name, controller_name="",
+                            counts={t.name: t.count for t in bag.topics})
     hardware = set()
-    for m in bag.messages():
-        flight.counts[m.topic] = flight.counts.get(m.topic, 0) + 1
-        key = names.get(m.topic)
-        if key is None or m.msgtype != TYPES[key]:
+    for m in bag.messages(list(names)):
+        key = names[m.topic]
+        if m.msgtype != TYPES[key]:
             continue
         msg = bag.deserialize(m.data, m.msgtype)
         if key == "odom":

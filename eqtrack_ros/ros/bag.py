@@ -128,7 +128,6 @@ def Recorder(path, topics, node_name: str = "recorder", best_effort=(), start_af
                 (self._pending if start_after and name != start_after else first).append(
                     (name, msgtype, latched, resolved))
             self._subs = [self._subscribe(*t) for t in first]
-            self.started = not start_after
             if start_after:
                 self.get_logger().info(f"recording the other topics once {start_after} has a message")
 
@@ -142,11 +141,15 @@ def Recorder(path, topics, node_name: str = "recorder", best_effort=(), start_af
         def _callback(self, topic):
             def cb(data):
                 self.writer.write(topic, self.get_clock().now().nanoseconds, data)
-                if not self.started:
-                    self.started = True
+                if self._pending:  # start_after's first message: subscribe the rest
                     self._subs += [self._subscribe(*t) for t in self._pending]
                     self._pending = []
             return cb
+
+        @property
+        def started(self) -> bool:
+            """Every topic is subscribed (at once without start_after; after its first message with it)."""
+            return not self._pending
 
         def close(self):
             self.writer.close()
