@@ -97,8 +97,14 @@ def _paper_cell(p, i):
     return f"{v[0]:.{d}f} ± {v[1]:.{d}f}"
 
 
+# The protocol RESULTS.md states (eqtrack report's defaults). Only a report with it writes the policies'
+# `evaluation` field: a quicker or different one (fewer references, a test) leaves the shipped files alone.
+STANDARD_PROTOCOL = {"n": 20, "duration": 100.0, "seed": 0}
+
+
 def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log):
     """Evaluate every variant that has policies, and every analytic controller, of one system."""
+    standard = {"n": n, "duration": float(duration), "seed": seed} == STANDARD_PROTOCOL
     system = make_system(system_name)
     rows = []
     for v in variant_names(system_name):
@@ -122,7 +128,8 @@ def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log)
             log(f"  {system_name}/{v}: {exc}")
             continue
         rows.append(_finish(ev, "variant", v, source, figures, log))
-        record_evaluation(ev, paths + [default_policy_path(system_name, v)])
+        if standard:
+            record_evaluation(ev, paths, copies=[default_policy_path(system_name, v)])
     for c in controller_names(system_name):
         t0 = time.perf_counter()
         ev = evaluate.evaluate_controller(make_controller(system, c), n, duration, seed)
@@ -131,26 +138,31 @@ def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log)
     return system, rows
 
 
-def record_evaluation(ev, paths) -> list[Path]:
-    """Write each evaluated seed's own result into the `evaluation` field of its policy file(s) (issue 3's
-    "evaluation summary once evaluated"): the protocol and that seed's RMS values, full and settled. A file
-    whose training seed was not part of `ev` (or that does not exist) is left alone."""
-    summary = ev.summary()
+def record_evaluation(ev, paths, copies=()) -> list[Path]:
+    """Write each evaluated seed's own result into the `evaluation` field of its policy file (issue 3's
+    "evaluation summary once evaluated"): the protocol and that seed's RMS values, full and settled.
+
+    `paths` are the files `ev` evaluated, in its seed order. A file in `copies` (the shipped default of the
+    variant) gets the result of the evaluated file whose weights (.npz) it holds byte for byte, and is left
+    alone when it holds none of them: evaluating other policies (a `--runs` root, a test's fakes) must not
+    write their numbers into the shipped default."""
+    summary = ev.summary(timings=False)
     per = summary["per_seed"]
-    index = {s: i for i, s in enumerate(per["seeds"])}
-    protocol = {k: v for k, v in summary["protocol"].items() if k not in evaluate.TIMING_KEYS}
+    evaluated = [Path(p).with_suffix(".json") for p in paths]
+    if len(evaluated) != len(per["seeds"]):
+        raise ValueError(f"record_evaluation: {len(evaluated)} files for {len(per['seeds'])} evaluated seeds")
+    targets = {path: i for i, path in enumerate(evaluated)}
+    weights = {path.with_suffix(".npz").read_bytes(): i for i, path in enumerate(evaluated)}
+    for copy in (Path(c).with_suffix(".json") for c in copies):
+        if copy not in targets and copy.with_suffix(".npz").is_file():
+            i = weights.get(copy.with_suffix(".npz").read_bytes())
+            if i is not None:
+                targets[copy] = i
     written = []
-    for path in dict.fromkeys(Path(p) for p in paths):
-        path = path.with_suffix(".json")
-        if not path.is_file():
-            continue
-        seed = json.loads(path.read_text()).get("training", {}).get("seed")
-        i = index.get(str(seed))
-        if i is None:
-            continue
+    for path, i in targets.items():
         update_metadata(path, evaluation={
             "command": "eqtrack report",
-            "trajectories": summary["trajectories"], "protocol": protocol,
+            "trajectories": summary["trajectories"], "protocol": summary["protocol"],
             "rms": {k: v[i] for k, v in per["rms"].items()},
             "rms_settled": {k: v[i] for k, v in per["rms_settled"].items()},
         })
@@ -259,8 +271,9 @@ def _comparisons(results) -> list[str]:
     return lines
 
 
-def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = 20, duration: float = 100.0,
-                 seed: int = 0, systems=None, log=print) -> str:
+def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = STANDARD_PROTOCOL["n"],
+                 duration: float = STANDARD_PROTOCOL["duration"], seed: int = STANDARD_PROTOCOL["seed"],
+                 systems=None, log=print) -> str:
     """Evaluate everything, write figures/JSON under `figures` and the markdown to `out`; returns the text."""
     figures.mkdir(parents=True, exist_ok=True)
     results, fig1 = {}, {}

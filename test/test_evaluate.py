@@ -231,10 +231,13 @@ def test_cli_prints_diverged_and_short_runs(tmp_path, capsys, monkeypatch):
 
 
 def test_report_table(tmp_path):
+    from eqtrack_ros.policy import default_policy_path
     from eqtrack_ros.report import build_report
 
     runs = tmp_path / "runs"
     _fake_policies(runs, 2)
+    shipped = sorted(default_policy_path("particle", "tr3xr3").parent.rglob("*.json"))
+    before = {p: p.read_bytes() for p in shipped}
     text = build_report(out=tmp_path / "RESULTS.md", figures=tmp_path / "fig", runs=runs, n=2, duration=12.0,
                         systems=["particle"], log=lambda m: None)
     assert "| particle | TR³×R³ |" in text and "298.3 ± 1.2" in text and "`pd` (analytic)" in text
@@ -244,6 +247,9 @@ def test_report_table(tmp_path):
     rows = _strict_json(tmp_path / "fig" / "report.json")["particle"]  # strict JSON
     assert {r["name"] for r in rows} >= {"tr3xr3", "pd"}
     _strict_json(tmp_path / "fig" / "particle_pd.json")
+    # a 2-reference, 12 s report (not the standard protocol) writes no policy file, and the fakes in `runs`
+    # (seed numbers of the shipped ones, other weights) never reach the shipped default
+    assert {p: p.read_bytes() for p in shipped} == before
 
 
 def test_report_says_diverged_for_non_finite_errors():
@@ -329,9 +335,18 @@ def test_report_records_each_seeds_evaluation_in_its_policy_file(tmp_path):
     default = out.parent / "tr3xr3.json"  # the shipped default: a copy of seed 1's files
     shutil.copyfile(paths[1], default)
     shutil.copyfile(paths[1].with_suffix(".npz"), default.with_suffix(".npz"))
+    other = out.parent / "other.json"  # seed 1's number and metadata, seed 0's weights: a copy of seed 0
+    shutil.copyfile(paths[1], other)
+    shutil.copyfile(paths[0].with_suffix(".npz"), other.with_suffix(".npz"))
+    stranger = out.parent / "stranger.json"  # seed 1's metadata, weights of neither
+    shutil.copyfile(paths[1], stranger)
+    np.savez(stranger.with_suffix(".npz"), **{k: v + 1.0 for k, v in np.load(paths[1].with_suffix(".npz")).items()})
+    untouched = stranger.read_bytes()
     ev = evaluate.evaluate_policies(s, paths, 2, 3.0, 0)
-    written = record_evaluation(ev, paths + [default])
-    assert written == [p.with_suffix(".json") for p in paths] + [default]
+    written = record_evaluation(ev, paths, copies=[default, other, stranger])
+    assert written == [p.with_suffix(".json") for p in paths] + [default, other]
+    assert stranger.read_bytes() == untouched
+    assert json.loads(other.read_text())["evaluation"]["rms"] == json.loads(paths[0].read_text())["evaluation"]["rms"]
     per = ev.summary()["per_seed"]
     for path, i in ((paths[0], 0), (paths[1], 1), (default, 1)):
         e = load_policy(path, s).metadata["evaluation"]
