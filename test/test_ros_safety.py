@@ -525,7 +525,11 @@ def test_recorder_start_after_waits_for_the_reference(tmp_path):
         for k in range(1, 4):
             odom.publish(convert.odometry_msg(k * 10_000_000, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0],
                                               np.zeros(3), np.zeros(3)))
-        for _ in range(40):
+        # the publisher's match can precede the recorder's; a reliable writer then resends, on its heartbeat
+        end = time.monotonic() + 30
+        while rec.writer.counts.get("/odom", 0) < 3 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        for _ in range(20):  # nothing more arrives
             ex.spin_once(timeout_sec=0.01)
         rec.close()
         topics = [t for t, *_ in read_raw(bag)]
