@@ -186,10 +186,11 @@ def main():
         sys.exit(echo_node_main())
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    from eqtrack_ros.ros import enable_compile_cache, synchronous_dispatch
+    from eqtrack_ros.ros import enable_compile_cache, low_timer_slack, synchronous_dispatch
 
     enable_compile_cache()
     synchronous_dispatch()  # what every node executable runs with (run_nodes): the step is timed as the tracker runs it
+    low_timer_slack()  # likewise: this process stands in for the sim (odometry out, commands in)
     res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
            "load_average_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
     if "step" not in args.skip:

@@ -37,12 +37,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax.numpy as jnp
+import numpy as np
 
 from . import lie
 from .control import Controller
 from .systems import System
 
-E3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.float32)
+E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
 
 
 @dataclass(frozen=True)

@@ -86,7 +86,7 @@ from .config import ConfigError
 from .systems import PointMassState, RigidBodyState, System
 from .systems.rigid_body import random_rotation
 
-E3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.float32)
+E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
 
 
 # Batched quaternion <-> rotation conversions, jitted once per batch size (eager vmaps dispatch op by op).

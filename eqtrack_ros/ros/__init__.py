@@ -29,25 +29,83 @@ def synchronous_dispatch():
     needs its result at once. With asynchronous CPU dispatch every such call hands the work to another
     thread and waits for it: the in-process control step took 0.26 ms at p50 that way and 0.10 ms
     synchronously (quadrotor policy; BENCHMARKS.md, ROS runtime). Only the node executables call this.
+    The option is read when jax creates its CPU client, so it must be set before anything starts jax: no
+    module of the package makes a jax array at import (test_ros_startup checks the node modules). Returns
+    False, with a warning, when a backend was already running (the option would not take effect).
     """
-    import jax
+    import warnings
 
+    import jax
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        warnings.warn("jax was started before synchronous_dispatch(): its CPU dispatch stays asynchronous",
+                      RuntimeWarning, stacklevel=2)
+        return False
     try:
         jax.config.update("jax_cpu_enable_async_dispatch", False)
     except Exception:  # a jax without this option: dispatch stays as it is
-        pass
+        return False
+    return True
 
 
-def make_executor(context=None):
-    """The executor every node executable spins: rclpy's SingleThreadedExecutor.
+def low_timer_slack():
+    """Set this thread's Linux timer slack to $EQTRACK_TIMER_SLACK_NS (default 1 ns); threads started later inherit it.
 
-    rclpy's EventsExecutor (rclpy.experimental, Jazzy 7.1.6) was measured as the alternative: idle it keeps
-    about 28 % of a core busy per process, and a lockstep closed_loop flight with it hung (all nodes
-    spinning, no step advancing), so it is not used. BENCHMARKS.md, ROS runtime.
+    The kernel lets a timed wait of an ordinary thread end up to its timer slack late (50 µs by default), and
+    every rcl_wait with a timeout is such a wait: measured here (2-core VM), an empty rcl_wait(0) took 92 µs
+    with the default slack and 25 µs with 1 ns (BENCHMARKS.md, ROS runtime). Called by run_nodes before
+    rclpy.init, so the DDS threads inherit it too. `EQTRACK_TIMER_SLACK_NS=` (empty) keeps the kernel's
+    default. Returns the slack set, or None where nothing was changed (not Linux, prctl refused).
+    """
+    import ctypes
+    import sys
+
+    value = os.environ.get("EQTRACK_TIMER_SLACK_NS", "1")
+    if not value or not sys.platform.startswith("linux"):
+        return None
+    try:
+        ns = int(value)
+    except ValueError:
+        ns = 0
+    if ns < 1:
+        raise ValueError(f"EQTRACK_TIMER_SLACK_NS must be an integer >= 1 (ns), got {value!r}")
+    PR_SET_TIMERSLACK = 29
+    try:
+        ok = ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return None
+    return ns if ok else None
+
+
+EXECUTORS = ("lean", "single")
+
+
+def make_executor(context=None, kind=None):
+    """The executor every node executable spins: $EQTRACK_EXECUTOR, `lean` (default) or `single`.
+
+    `lean` is executor.LeanExecutor (one thread, a reused wait set, callbacks called in place); `single` is
+    rclpy's SingleThreadedExecutor. Lockstep flights, where every message wakes three processes, ran
+    1.3-1.6x faster with `lean` (quadrotor 6-7x -> 10x real time; BENCHMARKS.md, ROS runtime).
+    rclpy's EventsExecutor (rclpy.experimental, Jazzy 7.1.6) was measured too: idle it keeps about 28 % of a
+    core busy per process, and a lockstep closed_loop flight with it hung (all nodes spinning, no step
+    advancing), so it is not offered.
     """
     import rclpy.executors
 
+    if executor_kind(kind) == "lean":
+        from .executor import LeanExecutor
+
+        return LeanExecutor(context=context)
     return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def executor_kind(kind=None) -> str:
+    """`kind`, or $EQTRACK_EXECUTOR (default `lean`), checked: ValueError naming the choices."""
+    kind = kind if kind is not None else (os.environ.get("EQTRACK_EXECUTOR") or "lean")
+    if kind not in EXECUTORS:
+        raise ValueError(f"EQTRACK_EXECUTOR must be one of {', '.join(EXECUTORS)}, got {kind!r}")
+    return kind
 
 
 @contextlib.contextmanager
@@ -99,7 +157,8 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     make_executor() until SIGINT/SIGTERM (exit 0, see interrupted_by_signal_is_done), or until the future
     `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
     statistics), on every exit path. With `parameters` (the node's table), `-h`/`--help` before any
-    `--ros-args` prints parameters_help and exits 0 without starting ROS.
+    `--ros-args` prints parameters_help and exits 0 without starting ROS. A bad $EQTRACK_EXECUTOR or
+    $EQTRACK_TIMER_SLACK_NS exits with code 2 before ROS starts.
     """
     import sys
 
@@ -110,6 +169,12 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     if parameters is not None and ("-h" in own or "--help" in own):
         print(parameters_help(prog, parameters))
         return 0
+    try:  # the process settings from the environment, checked before ROS starts
+        executor_kind()
+        low_timer_slack()
+    except ValueError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
     enable_compile_cache()
     synchronous_dispatch()
     rclpy.init(args=args)

@@ -14,11 +14,12 @@ from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import lie
 from .base import System, alpha, as_array, uniform_from_normal
 
-E3 = jnp.array([0.0, 0.0, 1.0], dtype=jnp.float32)
+E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
 
 
 @jax.tree_util.register_dataclass

@@ -1,0 +1,174 @@
+"""LeanExecutor (the node executables' executor) runs what rclpy's executors run, in-process, real DDS.
+
+Each test has its own context on a random domain (loopback only), so parallel runs never cross-talk.
+"""
+
+from __future__ import annotations
+
+import random
+import subprocess
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float64MultiArray, String  # noqa: E402
+
+from eqtrack_ros.ros import executor_kind, make_executor  # noqa: E402
+from eqtrack_ros.ros.executor import LeanExecutor  # noqa: E402
+
+from ros_testing import BIN, ros_env  # noqa: E402
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@pytest.fixture
+def ctx():
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=random.SystemRandom().randint(1, 200))
+    yield context
+    if context.ok():
+        rclpy.shutdown(context=context)
+
+
+def spin_until(ex, cond, timeout=20.0):
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    return cond()
+
+
+def test_subscriptions_timers_and_raw_messages_are_delivered_in_order(ctx):
+    node = rclpy.create_node("lean_pubsub", context=ctx)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    got, raw, ticks = [], [], []
+    node.create_subscription(Float64MultiArray, "data", lambda m: got.append(list(m.data)), RELIABLE)
+    node.create_subscription(Float64MultiArray, "data", raw.append, RELIABLE, raw=True)
+    node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
+    pub = node.create_publisher(Float64MultiArray, "data", RELIABLE)
+    assert spin_until(ex, lambda: pub.get_subscription_count() == 2)
+    for k in range(5):
+        pub.publish(Float64MultiArray(data=[float(k), 2.0 * k]))
+    assert spin_until(ex, lambda: len(got) == 5 and len(raw) == 5 and len(ticks) >= 3)
+    assert got == [[float(k), 2.0 * k] for k in range(5)]
+    assert all(isinstance(b, bytes) and len(b) > 16 for b in raw)  # serialized CDR, not a message
+    ex.shutdown()
+    node.destroy_node()
+
+
+def test_services_answer_parameter_requests_from_another_executor(ctx):
+    """The node's parameter services run on LeanExecutor; a client on rclpy's executor (another thread) asks."""
+    from rcl_interfaces.srv import GetParameters
+
+    server = rclpy.create_node("lean_server", context=ctx)
+    server.declare_parameter("gain", 2.5)
+    client_node = rclpy.create_node("client", context=ctx)
+    client = client_node.create_client(GetParameters, "/lean_server/get_parameters")
+    lean = LeanExecutor(context=ctx)
+    lean.add_node(server)
+    stop = threading.Event()
+    thread = threading.Thread(target=lambda: [lean.spin_once(timeout_sec=0.05) for _ in iter(stop.is_set, True)])
+    thread.start()
+    try:
+        other = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        other.add_node(client_node)
+        assert spin_until(other, client.service_is_ready)
+        future = client.call_async(GetParameters.Request(names=["gain"]))
+        other.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.done(), "the LeanExecutor never answered the service request"
+        assert future.result().values[0].double_value == 2.5
+    finally:
+        stop.set()
+        thread.join(10)
+    server.destroy_node()
+    client_node.destroy_node()
+
+
+def test_qos_events_guard_conditions_tasks_and_futures(ctx):
+    node = rclpy.create_node("lean_misc", context=ctx)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    events, guarded = [], []
+    from rclpy.event_handler import SubscriptionEventCallbacks
+
+    # a reliable reader and a best-effort writer cannot match: the reader's QoS event (a waitable) fires
+    node.create_subscription(String, "qos", lambda m: None, RELIABLE,
+                             event_callbacks=SubscriptionEventCallbacks(incompatible_qos=events.append))
+    node.create_publisher(String, "qos", QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    gc = node.create_guard_condition(lambda: guarded.append(1))
+    gc.trigger()
+    task = ex.create_task(lambda: 42)
+    assert spin_until(ex, lambda: events and guarded and task.done())
+    assert events[0].total_count >= 1 and guarded == [1] and task.result() == 42
+
+    done = rclpy.task.Future()
+    node.create_timer(0.05, lambda: done.done() or done.set_result("ok"))
+    t0 = time.monotonic()
+    ex.spin_until_future_complete(done, timeout_sec=20.0)
+    assert done.result() == "ok" and time.monotonic() - t0 < 10.0
+    ex.shutdown()
+    node.destroy_node()
+
+
+def test_what_it_cannot_run_is_refused_not_dropped(ctx):
+    from rcl_interfaces.srv import GetParameters
+
+    node = rclpy.create_node("lean_refuse", context=ctx)
+    node.create_client(GetParameters, "/nobody/get_parameters")
+    ex = LeanExecutor(context=ctx)
+    with pytest.raises(ValueError, match="no service clients"):
+        ex.add_node(node)
+
+    other = rclpy.create_node("lean_coroutine", context=ctx)
+
+    async def coroutine_callback():
+        return None
+
+    other.create_timer(0.01, coroutine_callback)
+    ex.add_node(other)
+    with pytest.raises(TypeError, match="synchronously"):
+        spin_until(ex, lambda: False, timeout=5.0)
+    ex.shutdown()
+    node.destroy_node()
+    other.destroy_node()
+
+
+def test_executor_choice_and_its_errors(ctx, monkeypatch):
+    monkeypatch.delenv("EQTRACK_EXECUTOR", raising=False)
+    assert executor_kind() == "lean" and isinstance(make_executor(context=ctx), LeanExecutor)
+    monkeypatch.setenv("EQTRACK_EXECUTOR", "single")
+    assert type(make_executor(context=ctx)) is rclpy.executors.SingleThreadedExecutor
+    monkeypatch.setenv("EQTRACK_EXECUTOR", "events")
+    with pytest.raises(ValueError, match="one of lean, single"):
+        executor_kind()
+
+
+@pytest.mark.parametrize("env, message", [({"EQTRACK_EXECUTOR": "events"}, "EQTRACK_EXECUTOR must be one of"),
+                                          ({"EQTRACK_TIMER_SLACK_NS": "0"}, "EQTRACK_TIMER_SLACK_NS must be")])
+def test_a_bad_process_setting_exits_2_before_ros_starts(env, message):
+    proc = subprocess.run([str(BIN / "tracker"), "--ros-args", "-p", "system:=particle"], env=ros_env(**env),
+                          capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+
+
+def test_node_modules_do_not_start_jax_at_import():
+    """run_nodes sets jax's CPU dispatch before anything starts jax; a module-level jax array would defeat it
+    (the tracker's dispatch stayed asynchronous that way until 2026-12-16)."""
+    code = ("import eqtrack_ros.ros.tracker, eqtrack_ros.ros.bag, eqtrack_ros.ros.reference, sim.node\n"
+            "from jax._src import xla_bridge\n"
+            "assert not xla_bridge.backends_are_initialized(), 'importing a node module started jax'\n"
+            "from eqtrack_ros.ros import synchronous_dispatch, low_timer_slack\n"
+            "assert synchronous_dispatch() is True\n"
+            "assert low_timer_slack() == 1\n"
+            "assert open('/proc/self/timerslack_ns').read().strip() == '1'\n")
+    import sys
+
+    from ros_testing import REPO
+
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env=ros_env(EQTRACK_TIMER_SLACK_NS="1"))
+    assert proc.returncode == 0, proc.stderr
