@@ -1,0 +1,136 @@
+"""The transport floor under the ROS runtime: an Odometry -> WrenchStamped round trip between two processes
+on raw rcl wait sets (no executor, no node logic, no jax), lockstep and periodic.
+
+    .venv/bin/python bench/rcl_floor.py [--steps 3000] [--rate 100] [--json F]
+
+A child process echoes each Odometry stamp as a WrenchStamped. The parent publishes, either the next
+message as soon as the answer is in (lockstep: round trips per second, what bounds a lockstep flight) or at
+`--rate` Hz (periodic: what bounds the odometry -> command latency at that rate). Both processes apply the
+node executables' timer slack (eqtrack_ros.ros.low_timer_slack). Numbers in BENCHMARKS.md, ROS runtime.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+import time
+
+
+def _rclpy_setup(name):
+    import rclpy
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from eqtrack_ros.ros import low_timer_slack
+
+    low_timer_slack()
+    rclpy.init()
+    node = rclpy.create_node(name, start_parameter_services=False)
+    return rclpy, _rclpy, node, QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def echo_main():
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+
+    rclpy, _rclpy, node, qos = _rclpy_setup("floor_echo")
+    pub = node.create_publisher(WrenchStamped, "floor_cmd", qos)
+    sub = node.create_subscription(Odometry, "floor_odom", lambda m: None, qos)
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline:
+        wait_set.clear_entities()
+        wait_set.add_subscription(sub.handle)
+        wait_set.wait(100_000_000)
+        if wait_set.get_ready_entities("subscription"):
+            info = sub.handle.take_message(sub.msg_type, False)
+            if info is not None:
+                if info[0].header.frame_id == "stop":
+                    return 0
+                out = WrenchStamped()
+                out.header.stamp = info[0].header.stamp
+                pub.publish(out)
+    return 1
+
+
+def measure(steps: int, rate: float | None) -> dict:
+    import numpy as np
+    from geometry_msgs.msg import WrenchStamped
+    from nav_msgs.msg import Odometry
+
+    rclpy, _rclpy, node, qos = _rclpy_setup("floor_driver")
+    pub = node.create_publisher(Odometry, "floor_odom", qos)
+    sub = node.create_subscription(WrenchStamped, "floor_cmd", lambda m: None, qos)
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+    end = time.monotonic() + 60
+    while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    rtt, t0 = [], time.perf_counter()
+    for k in range(steps):
+        if rate:
+            due = t0 + k / rate
+            while (left := due - time.perf_counter()) > 0:
+                time.sleep(left)
+        msg = Odometry()
+        msg.header.stamp.sec = k
+        sent = time.perf_counter()
+        pub.publish(msg)
+        while True:
+            wait_set.clear_entities()
+            wait_set.add_subscription(sub.handle)
+            wait_set.wait(1_000_000_000)
+            info = sub.handle.take_message(sub.msg_type, False) if wait_set.get_ready_entities("subscription") else None
+            if info is not None and info[0].header.stamp.sec == k:
+                rtt.append(time.perf_counter() - sent)
+                break
+            if time.perf_counter() - sent > 5.0:
+                break  # lost: counted by the difference steps - answered
+    wall = time.perf_counter() - t0
+    stop = Odometry()
+    stop.header.frame_id = "stop"
+    pub.publish(stop)
+    time.sleep(0.2)
+    a = np.asarray(rtt) * 1e3
+    rclpy.shutdown()
+    return {"mode": f"periodic {rate:g} Hz" if rate else "lockstep", "steps": steps, "answered": int(a.size),
+            "round_trip_ms": {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
+                              "max": float(a.max())},
+            "round_trips_per_s": steps / wall if not rate else None}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--rate", type=float, default=100.0, help="periodic mode's rate [Hz]")
+    ap.add_argument("--json", default="")
+    ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)  # the child
+    args = ap.parse_args()
+    if args.echo:
+        sys.exit(echo_main())
+    os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    res = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "load_average_start": os.getloadavg(),
+           "runs": []}
+    for rate in (None, args.rate):
+        child = subprocess.Popen([sys.executable, __file__, "--echo"], stdin=subprocess.DEVNULL)
+        try:
+            res["runs"].append(measure(args.steps, rate))
+        finally:
+            try:
+                child.wait(30)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    text = json.dumps(res, indent=1)
+    if args.json:
+        with open(args.json, "w") as fh:
+            fh.write(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
