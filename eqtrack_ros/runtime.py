@@ -411,7 +411,9 @@ class TrackerCore:
                 kind, detail = "reference_invalid", str(exc)
         if kind is not None:
             return False, self._reject(kind, detail)
-        padded = pad_reference(ref, reference_bucket(len(ref)))
+        # on the device once: numpy arrays would be copied in on every control step (the quadrotor's step
+        # took 0.143 ms p50 that way with a 61 s reference and 0.086 ms with device arrays; BENCHMARKS.md)
+        padded = jax.device_put(pad_reference(ref, reference_bucket(len(ref))))
         t0 = np.float32(np.asarray(ref.times)[0])
         z3, q0 = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)
         jax.block_until_ready(self._track(padded, t0, t0, z3, q0, z3, z3))  # compile now (new bucket only)

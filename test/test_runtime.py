@@ -365,6 +365,8 @@ def test_reference_length_buckets_compile_once_and_sample_identically(setup, fre
     # the padded reference samples bit-identically to the unpadded one inside [t0, t_end]
     ref, padded = core.reference, core._padded
     assert len(padded) == 128 and len(ref) == 120
+    # held on the device: a control step does not copy the reference in again
+    assert all(isinstance(leaf, jax.Array) for leaf in jax.tree_util.tree_leaves(padded))
     T = np.asarray(ref.times)
     taus = np.concatenate([T, 0.5 * (T[1:] + T[:-1]), [T[-1], T[0]]]).astype(np.float32)
     sample = jax.jit(lambda r, t: r.sample(t))
