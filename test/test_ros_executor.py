@@ -114,6 +114,23 @@ def test_qos_events_guard_conditions_tasks_and_futures(ctx):
     node.destroy_node()
 
 
+def test_a_future_completed_by_another_thread_wakes_the_spin(ctx):
+    """Nothing else wakes this executor (no timers, no traffic): only the future's done callback can.
+    spin_once_until_future_complete (a user's own loop) adds that callback, as spin_until_future_complete does."""
+    node = rclpy.create_node("lean_future", context=ctx)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    for _ in range(3):  # the same executor, a new future each time
+        done = rclpy.task.Future()
+        threading.Timer(0.3, lambda f=done: f.set_result(True)).start()
+        t0 = time.monotonic()
+        while not done.done() and time.monotonic() - t0 < 30.0:
+            ex.spin_once_until_future_complete(done, timeout_sec=30.0)
+        assert done.done() and time.monotonic() - t0 < 5.0
+    ex.shutdown()
+    node.destroy_node()
+
+
 def test_what_it_cannot_run_is_refused_not_dropped(ctx):
     from rcl_interfaces.srv import GetParameters
 

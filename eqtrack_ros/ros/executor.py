@@ -17,6 +17,7 @@ thread runs everything in order, which is what a MutuallyExclusive group guarant
 from __future__ import annotations
 
 import inspect
+import weakref
 
 from rclpy.executors import Executor, ExternalShutdownException, ShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -28,14 +29,14 @@ class LeanExecutor(Executor):
     def __init__(self, *, context=None):
         super().__init__(context=context)
         self._wait_sets = {}  # entity counts -> a reusable _rclpy.WaitSet
-        self._woken_by = set()  # ids of futures whose completion wakes this executor
+        self._woken_by = weakref.WeakSet()  # futures whose completion wakes this executor
 
     def spin_once(self, timeout_sec=None) -> None:
         self._spin_once_impl(timeout_sec)
 
     def spin_once_until_future_complete(self, future, timeout_sec=None) -> None:
-        if id(future) not in self._woken_by:  # once per future (SingleThreadedExecutor adds one per call)
-            self._woken_by.add(id(future))
+        if future not in self._woken_by:  # once per future (SingleThreadedExecutor adds one per call)
+            self._woken_by.add(future)
             future.add_done_callback(lambda _: self.wake())
         self._spin_once_impl(timeout_sec, future.done)
 
