@@ -60,6 +60,34 @@ def test_subscriptions_timers_and_raw_messages_are_delivered_in_order(ctx):
     node.destroy_node()
 
 
+def test_entities_created_and_destroyed_by_callbacks_are_picked_up(ctx):
+    """The executor keeps its entity lists between wake-ups; a callback that destroys one subscription and
+    creates another (as the recorder does with start_after) must neither crash it nor lose the new one."""
+    node = rclpy.create_node("lean_churn", context=ctx)
+    ex = LeanExecutor(context=ctx)
+    ex.add_node(node)
+    first, second, timer_ticks = [], [], []
+    subs = {}
+
+    def on_first(msg):
+        first.append(msg.data)
+        if len(first) == 1:
+            node.destroy_subscription(subs.pop("first"))  # mid-pass: later entities of this pass may be gone
+            subs["second"] = node.create_subscription(String, "churn", lambda m: second.append(m.data), RELIABLE)
+
+    subs["first"] = node.create_subscription(String, "churn", on_first, RELIABLE)
+    pub = node.create_publisher(String, "churn", RELIABLE)
+    assert spin_until(ex, lambda: pub.get_subscription_count() == 1)
+    pub.publish(String(data="a"))
+    assert spin_until(ex, lambda: first == ["a"] and pub.get_subscription_count() == 1 and "second" in subs)
+    node.create_timer(0.01, lambda: timer_ticks.append(1))  # created between wake-ups: picked up too
+    pub.publish(String(data="b"))
+    assert spin_until(ex, lambda: second == ["b"] and len(timer_ticks) >= 2)
+    assert first == ["a"]
+    ex.shutdown()
+    node.destroy_node()
+
+
 def test_services_answer_parameter_requests_from_another_executor(ctx):
     """The node's parameter services run on LeanExecutor; a client on rclpy's executor (another thread) asks."""
     from rcl_interfaces.srv import GetParameters

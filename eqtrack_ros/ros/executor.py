@@ -19,6 +19,7 @@ from __future__ import annotations
 import inspect
 import weakref
 
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, ShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
@@ -30,6 +31,7 @@ class LeanExecutor(Executor):
         super().__init__(context=context)
         self._wait_sets = {}  # entity counts -> a reusable _rclpy.WaitSet
         self._woken_by = weakref.WeakSet()  # futures whose completion wakes this executor
+        self._entities = None  # _collect()'s result, until the executor's guard condition fires
 
     def spin_once(self, timeout_sec=None) -> None:
         self._spin_once_impl(timeout_sec)
@@ -44,7 +46,17 @@ class LeanExecutor(Executor):
         if list(node.clients):
             raise ValueError(f"LeanExecutor runs no service clients; node {node.get_name()!r} has "
                              f"{len(list(node.clients))} (use rclpy's SingleThreadedExecutor for it)")
+        self._entities = None
         return super().add_node(node)
+
+    def remove_node(self, node) -> None:
+        self._entities = None
+        super().remove_node(node)
+
+    def wake(self) -> None:
+        """rclpy's Node calls this whenever it creates or destroys an entity: collect them again."""
+        self._entities = None
+        super().wake()
 
     @staticmethod
     def _run(result):
@@ -79,15 +91,12 @@ class LeanExecutor(Executor):
             raise failed
         return True
 
-    def _wait_and_run(self, timeout_sec, wait_condition):
-        if self._is_shutdown:
-            raise ShutdownException()
-        if wait_condition() or self._run_tasks():
-            return
-        nodes = self.get_nodes()
+    def _collect(self):
+        """The nodes' entities and a wait set sized for them, kept until wake(), add_node or remove_node (a
+        Node wakes its executor on every entity it creates or destroys)."""
         subs, timers, services, waitables = [], [], [], []
         guards = [self._guard, self._sigint_gc]
-        for node in nodes:
+        for node in self.get_nodes():
             subs.extend(node.subscriptions)
             timers.extend(node.timers)
             services.extend(node.services)
@@ -107,6 +116,16 @@ class LeanExecutor(Executor):
         wait_set = self._wait_sets.get(key)
         if wait_set is None:
             wait_set = self._wait_sets[key] = _rclpy.WaitSet(*key, self._context.handle)
+        return subs, timers, services, waitables, guards, wait_set
+
+    def _wait_and_run(self, timeout_sec, wait_condition):
+        if self._is_shutdown:
+            raise ShutdownException()
+        if wait_condition() or self._run_tasks():
+            return
+        if self._entities is None:
+            self._entities = self._collect()
+        subs, timers, services, waitables, guards, wait_set = self._entities
         wait_set.clear_entities()
         for s in subs:
             wait_set.add_subscription(s.handle)
@@ -134,7 +153,11 @@ class LeanExecutor(Executor):
                 t.handle.call_timer()
                 self._run(t.callback())
         for s in subs:
-            if s.handle.pointer in ready_subs:
+            try:  # an earlier callback of this pass may have destroyed it
+                ready = s.handle.pointer in ready_subs
+            except InvalidHandle:
+                continue
+            if ready:
                 info = s.handle.take_message(s.msg_type, s.raw)
                 if info is not None:
                     if s._callback_type is Subscription.CallbackType.MessageOnly:
@@ -142,10 +165,18 @@ class LeanExecutor(Executor):
                     else:
                         self._run(s.callback(*info))
         for g in guards[2:]:
-            if g.handle.pointer in ready_guards and g.callback is not None:
+            try:
+                ready = g.handle.pointer in ready_guards
+            except InvalidHandle:
+                continue
+            if ready and g.callback is not None:
                 self._run(g.callback())
         for s in services:
-            if s.handle.pointer in ready_services:
+            try:
+                ready = s.handle.pointer in ready_services
+            except InvalidHandle:
+                continue
+            if ready:
                 request, header = s.handle.service_take_request(s.srv_type.Request)
                 if header is not None:
                     response = s.callback(request, s.srv_type.Response())

@@ -164,7 +164,7 @@ def wait_for_subscribers(node, topics, timeout: float) -> list[str]:
 def main(argv=None) -> int:
     import rclpy
 
-    from . import interrupted_by_signal_is_done
+    from . import interrupted_by_signal_is_done, low_timer_slack
 
     argv = sys.argv if argv is None else ["replay", *argv]
     args = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
@@ -181,6 +181,11 @@ def main(argv=None) -> int:
         return 2
     if bag.warning:
         print(f"replay: warning: {bag.warning}", file=sys.stderr)
+    try:
+        low_timer_slack()  # its timed sleeps pace the messages: end them on time (README, process settings)
+    except ValueError as exc:
+        print(f"replay: error: {exc}", file=sys.stderr)
+        return 2
     rclpy.init(args=argv)
     node = None
     try:
