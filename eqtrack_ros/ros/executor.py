@@ -12,6 +12,8 @@ completion), tasks of `create_task`, and `spin`, `spin_once` and `spin_until_fut
 coroutine callbacks (a callback that returns an awaitable) — a node with a client is refused in add_node
 and an awaitable callback raises, so nothing is silently dropped. Callback groups are ignored (one
 thread runs everything in order, which is what a MutuallyExclusive group guarantees anyway).
+It uses rclpy 7.x internals (the executor's guard conditions and task list, `_rclpy.WaitSet`); setup.py pins
+ros-jazzy-rclpy to >=7.1,<8, and test/test_ros_executor.py exercises each kind of entity.
 """
 
 from __future__ import annotations
