@@ -62,6 +62,9 @@ def test_flight_tracks_within_measured_bound(flights, system):
     assert set(s["rms"]) == fields and set(s["rms_settled"]) == fields
     assert set(s["latency_ms"]) == {"p50", "p99", "max"}
     assert s["real_time_factor"] > 0 and s["wall_s"] > 0
+    from eqtrack_ros.ros import process_settings
+
+    assert s["process_settings"] == process_settings()  # what the nodes inherited (defaults: lean, 1 ns)
 
 
 @pytest.mark.parametrize("system", SYSTEMS)

@@ -192,12 +192,15 @@ def test_executor_choice_and_its_errors(ctx, monkeypatch):
         executor_kind()
 
 
+@pytest.mark.parametrize("command", [["tracker", "--ros-args", "-p", "system:=particle"],
+                                     ["closed_loop", "--system", "particle"]])
 @pytest.mark.parametrize("env, message", [({"EQTRACK_EXECUTOR": "events"}, "EQTRACK_EXECUTOR must be one of"),
                                           ({"EQTRACK_TIMER_SLACK_NS": "0"}, "EQTRACK_TIMER_SLACK_NS must be")])
-def test_a_bad_process_setting_exits_2_before_ros_starts(env, message):
-    proc = subprocess.run([str(BIN / "tracker"), "--ros-args", "-p", "system:=particle"], env=ros_env(**env),
+def test_a_bad_process_setting_exits_2_before_ros_starts(command, env, message, tmp_path):
+    proc = subprocess.run([str(BIN / command[0]), *command[1:]], env=ros_env(**env), cwd=tmp_path,
                           capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL)
     assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+    assert not (tmp_path / "runs").exists()  # closed_loop started nothing
 
 
 def test_node_modules_do_not_start_jax_at_import():

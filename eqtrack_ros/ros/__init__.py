@@ -61,15 +61,9 @@ def low_timer_slack():
     import ctypes
     import sys
 
-    value = os.environ.get("EQTRACK_TIMER_SLACK_NS", "1")
-    if not value or not sys.platform.startswith("linux"):
+    ns = timer_slack_ns()
+    if ns is None or not sys.platform.startswith("linux"):
         return None
-    try:
-        ns = int(value)
-    except ValueError:
-        ns = 0
-    if ns < 1:
-        raise ValueError(f"EQTRACK_TIMER_SLACK_NS must be an integer >= 1 (ns), got {value!r}")
     PR_SET_TIMERSLACK = 29
     try:
         ok = ctypes.CDLL(None, use_errno=True).prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
@@ -98,6 +92,21 @@ def make_executor(context=None, kind=None):
 
         return LeanExecutor(context=context)
     return rclpy.executors.SingleThreadedExecutor(context=context)
+
+
+def timer_slack_ns():
+    """$EQTRACK_TIMER_SLACK_NS (default 1) as an int, None when empty (keep the kernel's); ValueError if bad."""
+    value = os.environ.get("EQTRACK_TIMER_SLACK_NS", "1")
+    if not value:
+        return None
+    if not (value.isdigit() and int(value) >= 1):
+        raise ValueError(f"EQTRACK_TIMER_SLACK_NS must be an integer >= 1 (ns), got {value!r}")
+    return int(value)
+
+
+def process_settings() -> dict:
+    """The node executables' settings from the environment, checked (ValueError): executor, timer slack."""
+    return {"executor": executor_kind(), "timer_slack_ns": timer_slack_ns()}
 
 
 def executor_kind(kind=None) -> str:
@@ -170,7 +179,7 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
         print(parameters_help(prog, parameters))
         return 0
     try:  # the process settings from the environment, checked before ROS starts
-        executor_kind()
+        process_settings()
         low_timer_slack()
     except ValueError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)

@@ -240,11 +240,17 @@ def main(argv=None) -> int:
     # SIGTERM (a `timeout`, a CI runner) unwinds like SIGINT, so fly()'s cleanup stops the four processes
     # instead of leaving them running
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
-    from . import enable_compile_cache
+    from . import enable_compile_cache, process_settings
 
+    try:  # the nodes inherit these settings; a bad one would stop each of them, so say it once, here
+        settings = process_settings()
+    except ValueError as exc:
+        print(f"closed_loop: error: {exc}", file=sys.stderr)
+        return 2
     enable_compile_cache()  # the summary's jitted metric code
     try:
         summary = fly(args)
+        summary["process_settings"] = settings  # what the timings were measured with
     except RuntimeError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 1
