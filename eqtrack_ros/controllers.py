@@ -37,14 +37,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax.numpy as jnp
-import numpy as np
 
 from . import lie
 from .control import Controller
 from .systems import System
-
-E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
-
+from .systems.rigid_body import E3
 
 @dataclass(frozen=True)
 class Gains:

@@ -84,10 +84,7 @@ import numpy as np
 from . import lie
 from .config import ConfigError
 from .systems import PointMassState, RigidBodyState, System
-from .systems.rigid_body import random_rotation
-
-E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
-
+from .systems.rigid_body import E3, random_rotation
 
 # Batched quaternion <-> rotation conversions, jitted once per batch size (eager vmaps dispatch op by op).
 _quats_to_rotations = jax.jit(jax.vmap(lie.quat_to_rotation))

@@ -352,7 +352,7 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = ST
     text = "\n".join(L) + "\n"
     out.write_text(text)
     # no timings (they are RESULTS.md's evaluation-speed lines): a regenerated report.json changes only with results
-    rows_json = {s: [{k: v for k, v in r.items() if k not in ("plot", "wall_s")}
+    rows_json = {s: [{k: v for k, v in r.items() if k != "plot" and k not in evaluate.TIMING_KEYS}
                      | ({"plot": _rel(r["plot"])} if "plot" in r else {}) for r in rows]
                  for s, (_, rows) in results.items()}
     # strict JSON: non-finite numbers as null (what the per-row summaries already hold)

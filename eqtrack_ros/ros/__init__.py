@@ -30,7 +30,7 @@ def synchronous_dispatch():
     thread and waits for it: the in-process control step took 0.26 ms at p50 that way and 0.10 ms
     synchronously (quadrotor policy; BENCHMARKS.md, ROS runtime). Only the node executables call this.
     The option is read when jax creates its CPU client, so it must be set before anything starts jax: no
-    module of the package makes a jax array at import (test_ros_startup checks the node modules). Returns
+    module of the package makes a jax array at import (test_ros_executor checks the node modules). Returns
     False, with a warning, when a backend was already running (the option would not take effect).
     """
     import warnings
@@ -75,7 +75,7 @@ def low_timer_slack():
 EXECUTORS = ("lean", "single")
 
 
-def make_executor(context=None, kind=None):
+def make_executor(context=None):
     """The executor every node executable spins: $EQTRACK_EXECUTOR, `lean` (default) or `single`.
 
     `lean` is executor.LeanExecutor (one thread, a reused wait set, callbacks called in place); `single` is
@@ -87,7 +87,7 @@ def make_executor(context=None, kind=None):
     """
     import rclpy.executors
 
-    if executor_kind(kind) == "lean":
+    if executor_kind() == "lean":
         from .executor import LeanExecutor
 
         return LeanExecutor(context=context)
@@ -109,9 +109,9 @@ def process_settings() -> dict:
     return {"executor": executor_kind(), "timer_slack_ns": timer_slack_ns()}
 
 
-def executor_kind(kind=None) -> str:
-    """`kind`, or $EQTRACK_EXECUTOR (default `lean`), checked: ValueError naming the choices."""
-    kind = kind if kind is not None else (os.environ.get("EQTRACK_EXECUTOR") or "lean")
+def executor_kind() -> str:
+    """$EQTRACK_EXECUTOR (default `lean`), checked: ValueError naming the choices."""
+    kind = os.environ.get("EQTRACK_EXECUTOR") or "lean"
     if kind not in EXECUTORS:
         raise ValueError(f"EQTRACK_EXECUTOR must be one of {', '.join(EXECUTORS)}, got {kind!r}")
     return kind

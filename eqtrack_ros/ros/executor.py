@@ -3,8 +3,9 @@
 rclpy's SingleThreadedExecutor (Jazzy 7.1) rebuilds its wait set through a generator on every wake-up:
 callback-group checks, an ExitStack of handle contexts, a new WaitSet, and a Task per ready entity. For
 a node woken by every message of a 400 Hz lockstep flight that was most of its CPU (py-spy: 82 % of the
-recorder's time in `_wait_for_ready_callbacks`; BENCHMARKS.md, ROS runtime). This executor keeps one
-WaitSet per entity count, adds the handles directly and calls every ready callback in place.
+recorder's time in `_wait_for_ready_callbacks`; BENCHMARKS.md, ROS runtime). This executor keeps its
+entity lists and one WaitSet until an entity is created or destroyed, adds the handles directly and calls
+every ready callback in place.
 
 Supported, as rclpy's executors run them: subscriptions (plain and raw, with or without MessageInfo),
 timers, guard conditions, services, waitables (QoS event handlers: their execute() coroutine is run to
@@ -31,9 +32,8 @@ from rclpy.utilities import timeout_sec_to_nsec
 class LeanExecutor(Executor):
     def __init__(self, *, context=None):
         super().__init__(context=context)
-        self._wait_sets = {}  # entity counts -> a reusable _rclpy.WaitSet
         self._woken_by = weakref.WeakSet()  # futures whose completion wakes this executor
-        self._entities = None  # _collect()'s result, until the executor's guard condition fires
+        self._entities = None  # _collect()'s result, until wake(), add_node or remove_node
 
     def spin_once(self, timeout_sec=None) -> None:
         self._spin_once_impl(timeout_sec)
@@ -113,11 +113,8 @@ class LeanExecutor(Executor):
             n_clients += counts.num_clients
             n_services += counts.num_services
             n_events += counts.num_events
-        key = (len(subs) + n_subs, len(guards) + n_guards, len(timers) + n_timers, n_clients,
-               len(services) + n_services, n_events)
-        wait_set = self._wait_sets.get(key)
-        if wait_set is None:
-            wait_set = self._wait_sets[key] = _rclpy.WaitSet(*key, self._context.handle)
+        wait_set = _rclpy.WaitSet(len(subs) + n_subs, len(guards) + n_guards, len(timers) + n_timers, n_clients,
+                                  len(services) + n_services, n_events, self._context.handle)
         return subs, timers, services, waitables, guards, wait_set
 
     def _wait_and_run(self, timeout_sec, wait_condition):
@@ -150,40 +147,26 @@ class LeanExecutor(Executor):
         ready_guards = wait_set.get_ready_entities("guard_condition")
         ready_services = wait_set.get_ready_entities("service")
         ready_waitables = [w for w in waitables if w.is_ready(wait_set)]  # asked before the next wait
-        for t in timers:
-            if t.handle.pointer in ready_timers and t.handle.is_timer_ready():
+        for t in _ready(timers, ready_timers):
+            if t.handle.is_timer_ready():
                 t.handle.call_timer()
                 self._run(t.callback())
-        for s in subs:
-            try:  # an earlier callback of this pass may have destroyed it
-                ready = s.handle.pointer in ready_subs
-            except InvalidHandle:
-                continue
-            if ready:
-                info = s.handle.take_message(s.msg_type, s.raw)
-                if info is not None:
-                    if s._callback_type is Subscription.CallbackType.MessageOnly:
-                        self._run(s.callback(info[0]))
-                    else:
-                        self._run(s.callback(*info))
-        for g in guards[2:]:
-            try:
-                ready = g.handle.pointer in ready_guards
-            except InvalidHandle:
-                continue
-            if ready and g.callback is not None:
+        for s in _ready(subs, ready_subs):
+            info = s.handle.take_message(s.msg_type, s.raw)
+            if info is not None:
+                if s._callback_type is Subscription.CallbackType.MessageOnly:
+                    self._run(s.callback(info[0]))
+                else:
+                    self._run(s.callback(*info))
+        for g in _ready(guards[2:], ready_guards):
+            if g.callback is not None:
                 self._run(g.callback())
-        for s in services:
-            try:
-                ready = s.handle.pointer in ready_services
-            except InvalidHandle:
-                continue
-            if ready:
-                request, header = s.handle.service_take_request(s.srv_type.Request)
-                if header is not None:
-                    response = s.callback(request, s.srv_type.Response())
-                    self._run(response)
-                    s.send_response(response, header)
+        for s in _ready(services, ready_services):
+            request, header = s.handle.service_take_request(s.srv_type.Request)
+            if header is not None:
+                response = s.callback(request, s.srv_type.Response())
+                self._run(response)
+                s.send_response(response, header)
         for w in ready_waitables:
             coroutine = w.execute(w.take_data())
             try:
@@ -193,3 +176,17 @@ class LeanExecutor(Executor):
             coroutine.close()
             raise TypeError(f"LeanExecutor: {type(w).__name__}.execute awaited something; it needs rclpy's "
                             f"SingleThreadedExecutor")
+
+
+def _ready(entities, ready_pointers):
+    """The entities whose handle is among the wait set's ready pointers, checked as they are reached: an
+    earlier callback of the same pass may have destroyed one (skipped). Nothing to check when none is ready."""
+    if not ready_pointers:
+        return
+    for e in entities:
+        try:
+            ready = e.handle.pointer in ready_pointers
+        except InvalidHandle:
+            continue
+        if ready:
+            yield e

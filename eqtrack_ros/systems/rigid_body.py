@@ -19,7 +19,9 @@ import numpy as np
 from .. import lie
 from .base import System, alpha, as_array, uniform_from_normal
 
-E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)  # numpy: a jax array here would start jax at import
+# e3 (world up), shared by the dynamics, the references and the controllers. numpy: a jax array made at
+# import would start jax before the node executables set its dispatch option (ros.synchronous_dispatch)
+E3 = np.array([0.0, 0.0, 1.0], dtype=np.float32)
 
 
 @jax.tree_util.register_dataclass
