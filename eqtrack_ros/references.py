@@ -42,7 +42,8 @@ header naming the columns (any order); every later line is one sample:
     t            time [s], strictly increasing (shifted so the reference starts at t = 0)
     x, y, z      position, world frame [m]                                           (required)
     yaw          heading [rad] (quadrotor; Astrobee: R = rotz(yaw))                   (optional)
-    qx,qy,qz,qw  attitude quaternion world<-body, ROS order (Astrobee; quadrotor uses its yaw)  (optional)
+    qx,qy,qz,qw  attitude quaternion world<-body, ROS order (Astrobee; quadrotor: its flat heading,  (optional)
+                 psi = atan2(-R01, R11), see flat_yaw)
     vx, vy, vz   velocity, world frame [m/s]                                          (optional)
     ax, ay, az   acceleration, world frame [m/s^2] (only together with vx, vy, vz)    (optional)
 
@@ -210,6 +211,16 @@ def flat_attitude(acceleration, yaw, gravity):
     y_b = y_b / jnp.linalg.norm(y_b)
     x_b = jnp.cross(y_b, z_b)
     return jnp.stack([x_b, y_b, z_b], axis=1)
+
+
+def flat_yaw(R):
+    """The heading psi that `flat_attitude` built R from (R: (..., 3, 3)), the exact inverse of its heading.
+
+    flat_attitude makes y_b orthogonal to x_c = (cos psi, sin psi, 0), so psi = atan2(-R01, R11). It is not
+    the ZYX Euler yaw atan2(R10, R00): the two differ by about roll x pitch on a tilted body.
+    """
+    R = np.asarray(R)
+    return np.arctan2(-R[..., 0, 1], R[..., 1, 1])
 
 
 def attitude_rates(R_of_tau):
@@ -624,7 +635,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
         if system.name == "quadrotor":
             if has_q:
                 R = np.asarray(_quats_to_rotations(jnp.asarray(q, jnp.float32)))
-                yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+                yaw = flat_yaw(R)
             else:
                 yaw = data[:, col["yaw"]] if has_yaw else np.zeros_like(t)
             yaw_curve = StackedCurve((_spline(t, np.unwrap(yaw), smoothing),))

@@ -422,3 +422,32 @@ def test_sparse_quadrotor_csv_with_velocities_is_smooth_across_samples(tmp_path,
     x0, _ = SAMPLE(refs["quadrotor"], 5.0)
     x1, _ = SAMPLE(back, 5.0)
     np.testing.assert_allclose(x1.r, x0.r, atol=1e-6 + 1e-6 * np.abs(x0.r).max())  # a sample: exact
+
+
+def test_flat_yaw_inverts_the_flat_heading_on_a_tilted_body():
+    """flat_yaw(flat_attitude(a, psi)) == psi for tilts up to ~0.6 rad, where the ZYX Euler yaw is off."""
+    g = make_system("quadrotor").gravity
+    rng = np.random.default_rng(7)
+    acc = rng.uniform(-6.0, 6.0, (200, 3)).astype(np.float32)
+    psi = rng.uniform(-np.pi, np.pi, 200).astype(np.float32)
+    R = np.asarray(jax.vmap(lambda a, y: rf.flat_attitude(a, y, g))(acc, psi))
+    tilt = np.arccos(np.clip(R[:, 2, 2], -1.0, 1.0))
+    assert tilt.max() > 0.5  # the property is about tilted bodies
+    wrap = lambda d: np.abs(np.angle(np.exp(1j * d)))  # noqa: E731
+    assert wrap(rf.flat_yaw(R) - psi).max() < 1e-5
+    euler = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    assert wrap(euler - psi).max() > 1e-2  # the heading is not the Euler yaw: the test can tell them apart
+
+
+def test_csv_round_trip_keeps_a_tilted_quadrotor_attitude(tmp_path):
+    """Quaternion columns of a tilted quadrotor reference load back to the same attitude (flat heading)."""
+    s = make_system("quadrotor")
+    ref = rf.index(rf.lissajous_references(s, 20, seed=0, duration=100.0), 19)
+    times = np.arange(0.0, 60.0, 0.05)
+    p = tmp_path / "tilted.csv"
+    rf.save_reference_csv(ref, p, times)
+    back = rf.load_reference_csv(s, p, check=False)
+    ts = jnp.arange(1.0, 59.0, 0.25)
+    a, b = jax.jit(jax.vmap(ref.state))(ts), jax.jit(jax.vmap(back.state))(ts)
+    err = np.asarray(jax.vmap(lambda A, B: lie.so3_angle(A.T @ B))(a.R, b.R))
+    assert err.max() < 2e-4, err.max()  # the Euler yaw read back gave 2.4e-3 rad here
