@@ -645,6 +645,10 @@ def planned_trajectory(system, *, seed: int = 0, file: str = "", duration: float
     at `sample_rate` Hz (default: the control rate) over `duration` s (default: the file's span, or 60 s)."""
     from . import references
 
+    for name, value in (("duration", duration), ("sample_rate", sample_rate), ("start", start)):
+        if not math.isfinite(value) or (name != "start" and value < 0):
+            raise ValueError(f"{name} must be finite{'' if name == 'start' else ' and >= 0 (0 = the default)'}, "
+                             f"got {value}")
     if file:
         ref = references.load_reference_csv(system, file)
         span = float(ref.duration)

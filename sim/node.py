@@ -24,6 +24,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -116,6 +117,19 @@ def check_parameters(p: dict):
             fail(name, "must be >= 0")
     if not p["lockstep"] and not p["real_time_factor"] > 0:
         fail("real_time_factor", "must be > 0 without lockstep")
+    if p["stats_file"]:  # written at exit: a path that cannot be written must stop the flight before it starts
+        target = Path(p["stats_file"])
+        if target.is_dir():
+            fail("stats_file", "is a directory (it names the JSON file to write)")
+        if not target.parent.is_dir():
+            fail("stats_file", f"is in a directory that does not exist ({target.parent})")
+        existed = target.exists()
+        try:  # opened for appending (nothing written), and removed again if it is new: a real write check
+            open(target, "a").close()
+            if not existed:
+                target.unlink()
+        except OSError as exc:
+            fail("stats_file", f"cannot be written ({exc.strerror})")
 
 
 class SimNode(Node):

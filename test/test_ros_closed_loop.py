@@ -6,6 +6,8 @@ with the shipped policies (BENCHMARKS.md, ## ROS runtime) times a 1.5 margin (ot
 policies of the same quality); lockstep flights are deterministic, so on one machine the value repeats.
 """
 
+import re
+
 import numpy as np
 import pytest
 from ros_testing import closed_loop, ros_env, shipped_policy
@@ -215,9 +217,56 @@ def test_bad_reference_file_fails_with_the_files_message(tmp_path):
     proc = subprocess.run([str(BIN / "closed_loop"), "--system", "particle", "--duration", "5", "--reference-file",
                            str(bad), "--bag", str(tmp_path / "bag"), "--json", str(out)], env=ros_env(), cwd=tmp_path,
                           capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
-    assert proc.returncode == 1 and not out.exists()
-    assert "reference exited early with code 2" in proc.stderr
+    # checked before any process starts: exit 2, the file's message, no bag and no process logs
+    assert proc.returncode == 2 and not out.exists(), proc.stderr
+    assert proc.stderr.startswith("closed_loop: error:"), proc.stderr
     assert "bad.csv:3:3 (y)" in proc.stderr and "cannot parse 'abc'" in proc.stderr
+    assert not (tmp_path / "bag").exists() and not (tmp_path / "bag.logs").exists()
+
+
+# closed_loop's options, checked before any process starts (check_args; main prints them, exit 2)
+BAD_OPTIONS = {
+    "duration_zero": (["--duration", "0"], "--duration must be a finite number of seconds > 0"),
+    "duration_nan": (["--duration", "nan"], "--duration must be a finite number of seconds > 0"),
+    "rtf_negative": (["--real-time-factor", "-1"], "--real-time-factor must be finite and > 0"),
+    "rtf_zero_realtime": (["--realtime", "--real-time-factor", "0"], "--real-time-factor must be finite and > 0"),
+    "timeout": (["--timeout", "-5"], "--timeout must be finite and >= 0"),
+    "offset": (["--offset", "0", "inf", "0"], "--offset must be finite"),
+    "sim_param": (["--sim-param", "bogus"], "--sim-param 'bogus': expected NAME:=VALUE"),
+    "tracker_param": (["--tracker-param", ":=3"], "--tracker-param ':=3': expected NAME:=VALUE"),
+    "policy_with_controller": (["--controller", "pd", "--policy", "x.json"], "--policy applies only to the learned"),
+    "exe_dir": (["--exe-dir", "{tmp}"], "no sim, reference, tracker executable there"),
+    "bag_exists": (["--bag", "{tmp}"], "exists already"),
+    "bag_uncreatable": (["--bag", "{tmp}/afile/bag"], "cannot create its directory"),
+    "json_directory": (["--json", "{tmp}"], "is a directory"),
+    "json_unwritable": (["--json", "/proc/eqtrack-summary.json"], "cannot be written"),
+    "reference_missing": (["--reference-file", "{tmp}/absent.csv"], "absent.csv"),
+}
+
+
+@pytest.mark.parametrize("case", BAD_OPTIONS)
+def test_closed_loop_checks_its_options_before_starting(case, tmp_path):
+    from eqtrack_ros.ros.closed_loop import build_parser, check_args
+
+    (tmp_path / "afile").write_text("")
+    argv, expect = BAD_OPTIONS[case]
+    base = ["--system", "particle", "--bag", str(tmp_path / "new" / "bag")]
+    check_args(build_parser().parse_args(base))  # the defaults fly
+    with pytest.raises(ValueError, match=re.escape(expect)):
+        check_args(build_parser().parse_args(base + [a.format(tmp=tmp_path) for a in argv]))
+    assert not (tmp_path / "new").exists() or not any((tmp_path / "new").iterdir())  # nothing left behind
+
+
+def test_closed_loop_bad_option_exits_2_before_any_process(tmp_path):
+    import subprocess
+
+    from ros_testing import BIN
+
+    proc = subprocess.run([str(BIN / "closed_loop"), "--system", "particle", "--duration", "0", "--bag",
+                           str(tmp_path / "bag")], env=ros_env(), cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120, stdin=subprocess.DEVNULL)
+    assert proc.returncode == 2 and "closed_loop: error: --duration must be" in proc.stderr, proc.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def _children(pid):

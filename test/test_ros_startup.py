@@ -39,6 +39,15 @@ def policies(tmp_path_factory):
     return d
 
 
+def _error_line(err: str, prog: str) -> bool:
+    """stderr is `prog: error: ...`, preceded only by rcl's own log lines (rcl logs `[ERROR] ... [rcl]: Failed
+    to parse global arguments` itself before rclpy.init raises)."""
+    lines = err.splitlines()
+    while lines and lines[0].startswith("[ERROR]") and "[rcl]" in lines[0]:
+        lines.pop(0)
+    return bool(lines) and lines[0].startswith(f"{prog}: error:")
+
+
 CASES = {
     "no_system": ([], "parameter 'system' is required"),
     "unknown_system": (["system:=blimp"], "unknown system 'blimp'"),
@@ -63,6 +72,14 @@ CASES = {
                            "parameter 'diagnostics_period' must be a finite number of seconds > 0"),
     # log_bag must be a new directory; one that cannot be created (its parent is a file) is an error too
     "log_bag_exists": (["system:=particle", "log_bag:={d}"], "parameter 'log_bag': {d} exists already"),
+    # ROS arguments rcl cannot parse (run_nodes: exit 2 before any node exists)
+    "params_file_missing": (["--params-file", "{d}/absent.yaml"], "bad ROS arguments: Couldn't parse params file"),
+    "params_file_malformed": (["--params-file", "{d}/corrupt.json"], "bad ROS arguments: Couldn't parse params file"),
+    # an analytic controller has no variant or policy: one given is a mistake, not silently ignored
+    "variant_with_analytic": (["system:=particle", "controller:=pd", "variant:=r3"],
+                              "parameter 'variant' applies only with controller:=policy"),
+    "policy_with_analytic": (["system:=particle", "controller:=pd", "policy:={d}/good.json"],
+                             "parameter 'policy' applies only with controller:=policy"),
     "log_bag_uncreatable": (["system:=particle", "controller:=pd", "log_bag:={d}/corrupt.json/bag"],
                             "parameter 'log_bag': cannot create the bag {d}/corrupt.json/bag"),
 }
@@ -84,7 +101,7 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
     for name, proc in procs.items():
         out, err = proc.communicate(timeout=240)
         expect = CASES[name][1].format(d=policies)
-        if proc.returncode != 2 or expect not in err or not err.startswith("tracker: error:"):
+        if proc.returncode != 2 or expect not in err or not _error_line(err, "tracker"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
     assert not failures, "\n".join(failures)
 
@@ -107,6 +124,10 @@ SIM_BAD_VALUES = {
     "start_delay": (float("nan"), "parameter 'start_delay' must be >= 0"),
     "min_subscribers": (-1, "parameter 'min_subscribers' must be >= 0"),
     "system": ("", "parameter 'system' is required"),
+    # written at exit: checked at start-up (a directory, a missing directory, a place nothing can be written)
+    "stats_file": ("/tmp", "parameter 'stats_file' is a directory"),
+    "stats_file@missing_dir": ("/nonexistent-eqtrack/stats.json", "parameter 'stats_file' is in a directory that does not exist"),
+    "stats_file@unwritable": ("/proc/eqtrack-stats.json", "parameter 'stats_file' cannot be written"),
 }
 
 
@@ -123,7 +144,7 @@ def test_sim_check_parameters_names_the_parameter(name):
     check_parameters(_sim_defaults())  # the defaults are fine
     value, expect = SIM_BAD_VALUES[name]
     with pytest.raises(ValueError, match=re.escape(expect)):
-        check_parameters(_sim_defaults() | {name: value})
+        check_parameters(_sim_defaults() | {name.split("@")[0]: value})  # "name@case": another case of name
     with pytest.raises(ValueError, match=re.escape("must be > 0 without lockstep")):
         check_parameters(_sim_defaults() | {"lockstep": False})
     check_parameters(_sim_defaults() | {"initial_position": [1.0, 2.0, 3.0], "lockstep": False,
@@ -139,6 +160,8 @@ SIM_CASES = {
     # a wrong type (rclpy's InvalidParameterTypeException) names the parameter and the type it must have
     "wrong_type": (["initial_offset:=[1,2,3]"], "parameter 'initial_offset' must be an array of doubles"),
     "int_for_double": (["lockstep_timeout:=1"], "parameter 'lockstep_timeout' must be a double"),
+    "stats_file": (["stats_file:=/proc/eqtrack-stats.json"], "parameter 'stats_file' cannot be written"),
+    "params_file": (["--params-file", "/nonexistent-eqtrack.yaml"], "bad ROS arguments: Couldn't parse params file"),
 }
 
 
@@ -146,7 +169,9 @@ def test_bad_sim_parameters_exit_2_with_message():
     env = ros_env()
     procs = {}
     for name, (params, _) in SIM_CASES.items():
-        args = [a for p in (["system:=particle", *params] if params else []) for a in ("-p", p)]
+        args = []
+        for p in (["system:=particle", *params] if params else []):
+            args += [p] if p.startswith("--") or (args and args[-1] == "--params-file") else ["-p", p]
         procs[name] = subprocess.Popen([str(BIN / "sim"), "--ros-args", *args], env=env, text=True,
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
     failures = []
@@ -158,7 +183,35 @@ def test_bad_sim_parameters_exit_2_with_message():
             proc.kill()
             out, err = proc.communicate()
         expect = SIM_CASES[name][1]
-        if proc.returncode != 2 or expect not in err or not err.startswith("sim: error:"):
+        if proc.returncode != 2 or expect not in err or not _error_line(err, "sim"):
+            failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
+    assert not failures, "\n".join(failures)
+
+
+# the reference publisher: out-of-range values are errors, not silently the defaults
+REFERENCE_CASES = {
+    "no_system": ([], "parameter 'system' is required"),
+    "duration": (["system:=particle", "duration:=-5.0"], "parameter 'duration' must be finite and >= 0"),
+    "sample_rate": (["system:=particle", "sample_rate:=-5.0"], "parameter 'sample_rate' must be finite and >= 0"),
+    "start_delay": (["system:=particle", "start_delay:=.nan"], "parameter 'start_delay' must be finite and >= 0"),
+    "start_time": (["system:=particle", "start_time:=.inf"], "parameter 'start_time' must be finite"),
+}
+
+
+def test_bad_reference_parameters_exit_2_with_message():
+    env = ros_env()
+    procs = {name: subprocess.Popen([str(BIN / "reference"), "--ros-args", *[a for p in params for a in ("-p", p)]],
+                                    env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    stdin=subprocess.DEVNULL)
+             for name, (params, _) in REFERENCE_CASES.items()}
+    failures = []
+    for name, proc in procs.items():
+        try:
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:  # it published and kept running: the value was accepted
+            proc.kill()
+            _, err = proc.communicate()
+        if proc.returncode != 2 or REFERENCE_CASES[name][1] not in err or not _error_line(err, "reference"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
     assert not failures, "\n".join(failures)
 

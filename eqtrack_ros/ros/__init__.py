@@ -137,6 +137,12 @@ def interrupted_by_signal_is_done():
             raise
 
 
+def ros_arguments_error(exc) -> str:
+    """rcl's message for arguments it could not parse, without the C source locations it appends."""
+    text = str(exc).replace("failed to initialize rcl: ", "")
+    return text.split(", at /")[0].strip()
+
+
 def parameters_help(prog: str, parameters) -> str:
     """`prog --help`: usage and the node's parameter table [(name, default, ParameterType, description)]."""
     from rcl_interfaces.msg import ParameterType as T
@@ -167,7 +173,8 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
     statistics), on every exit path. With `parameters` (the node's table), `-h`/`--help` before any
     `--ros-args` prints parameters_help and exits 0 without starting ROS. A bad $EQTRACK_EXECUTOR or
-    $EQTRACK_TIMER_SLACK_NS exits with code 2 before ROS starts.
+    $EQTRACK_TIMER_SLACK_NS exits with code 2 before ROS starts, and so do ROS arguments rcl cannot parse
+    (a missing or malformed --params-file, a -p rule without :=).
     """
     import sys
 
@@ -186,7 +193,11 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
         return 2
     enable_compile_cache()
     synchronous_dispatch()
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # rclpy's RCLError: a params file that cannot be read, a malformed -p rule
+        print(f"{prog}: error: bad ROS arguments: {ros_arguments_error(exc)}", file=sys.stderr)
+        return 2
     nodes = []
     try:
         try:

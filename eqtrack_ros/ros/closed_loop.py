@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import subprocess
@@ -98,10 +99,77 @@ def stop_all(procs: dict, timeout: float = 15.0) -> dict:
     return {name: stop_process(procs[name], timeout) for name in STOP_ORDER if name in procs}
 
 
+def _writable_file(flag: str, path: Path):
+    """ValueError unless `path` can be created/overwritten as a file (its parent is made if missing)."""
+    if path.is_dir():
+        raise ValueError(f"{flag} {path}: is a directory (it names the file to write)")
+    existed = path.exists()
+    try:  # appending nothing, and removing the file again if it is new: a real write check
+        path.parent.mkdir(parents=True, exist_ok=True)
+        open(path, "a").close()
+        if not existed:
+            path.unlink()
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot be written ({exc.strerror})") from None
+
+
+def check_args(args):
+    """ValueError naming the first option that cannot fly, before any process starts (main: exit 2).
+
+    Also fixes args.bag to the default path when it is empty, so the flight writes where this checked.
+    """
+    def finite(*values):
+        return all(math.isfinite(v) for v in values)
+
+    if not (finite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
+    rtf = args.real_time_factor
+    if rtf is not None and not (finite(rtf) and (rtf > 0 or (rtf == 0 and args.lockstep))):
+        raise ValueError(f"--real-time-factor must be finite and > 0 (0 = unthrottled, with --lockstep only), "
+                         f"got {rtf}")
+    if not (finite(args.timeout) and args.timeout >= 0):
+        raise ValueError(f"--timeout must be finite and >= 0 (0 = generous default), got {args.timeout}")
+    if not finite(*args.offset):
+        raise ValueError(f"--offset must be finite, got {args.offset}")
+    for flag, items in (("--sim-param", args.sim_param), ("--tracker-param", args.tracker_param)):
+        for item in items:
+            name, sep, _ = item.partition(":=")
+            if not sep or not name.strip() or " " in name.strip():
+                raise ValueError(f"{flag} {item!r}: expected NAME:=VALUE (e.g. noise_position_std:=0.01)")
+    if args.policy and args.controller != "policy":
+        raise ValueError(f"--policy applies only to the learned controller, not --controller {args.controller}")
+    if args.exe_dir:
+        missing = [name for name in MODULES if not (Path(args.exe_dir) / name).is_file()]
+        if missing:
+            raise ValueError(f"--exe-dir {args.exe_dir}: no {', '.join(missing)} executable there")
+    if args.reference_file:
+        from ..references import load_reference_csv
+        from ..systems import make_system
+
+        try:  # the reference node would fail the same way, after every process had started
+            load_reference_csv(make_system(args.system), args.reference_file)
+        except OSError as exc:
+            raise ValueError(f"--reference-file {args.reference_file}: {exc.strerror}") from None
+    if not args.bag:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        args.bag = str(Path("runs") / "bags" / f"{args.system}-{stamp}-{os.getpid()}")
+    bag = Path(args.bag)
+    if bag.exists():
+        raise ValueError(f"--bag {bag}: exists already; choose another (a bag is never overwritten)")
+    try:
+        bag.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"--bag {bag}: cannot create its directory ({exc.strerror})") from None
+    _writable_file("--bag", bag.parent / (bag.name + ".probe"))
+    if args.json:
+        _writable_file("--json", Path(args.json))
+
+
 def fly(args) -> dict:
-    """Run one flight; returns the summary (raises RuntimeError with the logs' tails on failure)."""
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    bag = Path(args.bag) if args.bag else Path("runs") / "bags" / f"{args.system}-{stamp}-{os.getpid()}"
+    """Run one flight; returns the summary (raises RuntimeError with the logs' tails on failure).
+
+    `check_args(args)` first: it validates the options and sets the bag path."""
+    bag = Path(args.bag)
     if bag.exists():
         raise RuntimeError(f"bag directory {bag} exists already; choose another --bag")
     logdir = bag.parent / (bag.name + ".logs")
@@ -248,6 +316,11 @@ def main(argv=None) -> int:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2
     enable_compile_cache()  # the summary's jitted metric code
+    try:
+        check_args(args)
+    except ValueError as exc:  # also references' ConfigError (a malformed or infeasible --reference-file)
+        print(f"closed_loop: error: {exc}", file=sys.stderr)
+        return 2
     try:
         summary = fly(args)
         summary["process_settings"] = settings  # what the timings were measured with

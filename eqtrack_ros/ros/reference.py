@@ -8,6 +8,7 @@ clock now + `start_delay`. Transient-local durability lets a tracker that starts
 
 from __future__ import annotations
 
+import math
 import sys
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -40,6 +41,13 @@ class ReferenceNode(Node):
         from ..systems import make_system
         from . import convert
 
+        if not p["system"]:
+            raise ValueError("parameter 'system' is required (particle, astrobee or quadrotor)")
+        for name in ("duration", "sample_rate", "start_delay"):
+            if not (math.isfinite(p[name]) and p[name] >= 0):
+                raise ValueError(f"parameter '{name}' must be finite and >= 0, got {p[name]}")
+        if not math.isfinite(p["start_time"]):
+            raise ValueError(f"parameter 'start_time' must be finite, got {p['start_time']}")
         system = make_system(p["system"])
         start = p["start_time"]
         if start < 0:

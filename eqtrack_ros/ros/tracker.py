@@ -68,6 +68,11 @@ def check_parameters(p: dict):
     period = p["diagnostics_period"]
     if not (math.isfinite(period) and period > 0):
         raise StartupError(f"parameter 'diagnostics_period' must be a finite number of seconds > 0, got {period}")
+    if p["controller"] != "policy":
+        given = [name for name in ("variant", "policy") if p[name]]
+        if given:
+            raise StartupError(f"parameter '{given[0]}' applies only with controller:=policy; controller is "
+                               f"{p['controller']!r} (an analytic baseline has no variant or policy file)")
     if p["log_bag"] and Path(p["log_bag"]).exists():
         raise StartupError(f"parameter 'log_bag': {p['log_bag']} exists already; the tracker writes a new bag and "
                            f"never overwrites one (remove it or choose a new directory)")
