@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -20,6 +21,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# Options that name something a command writes (a file or a directory). An OSError about one of these paths
+# (or a path inside one) is the user's output location failing -- `cannot write PATH: reason`, exit 2 --
+# whichever command raised it; any other OSError is a real failure and keeps its traceback.
+OUTPUT_OPTIONS = ("out", "json", "plots", "figures")
+
+
+def _failed_output(args, exc: OSError) -> str | None:
+    """The path of `exc` when it is one of args' outputs or inside one, else None."""
+    outputs = [os.path.abspath(v) for k in OUTPUT_OPTIONS if isinstance(v := getattr(args, k, None), (str, os.PathLike))
+               and str(v)]
+    for name in (exc.filename, exc.filename2):
+        if not isinstance(name, (str, bytes, os.PathLike)):
+            continue
+        path = os.path.abspath(os.fsdecode(name))
+        if any(path == o or path.startswith(o.rstrip(os.sep) + os.sep) for o in outputs):
+            return os.fsdecode(name)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     from .config import ConfigError
 
@@ -28,6 +48,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except ConfigError as exc:
         print(f"eqtrack {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        path = _failed_output(args, exc)
+        if path is None:
+            raise
+        print(f"eqtrack {args.command}: error: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
         return 2
 
 

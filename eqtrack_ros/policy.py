@@ -265,6 +265,40 @@ def _check_profile(path: Path, meta: dict, system) -> None:
         raise PolicyError(f"{path}: dt mismatch: policy {dt} s, running system {system.dt} s")
 
 
+ACTION_RTOL, ACTION_ATOL = 1e-6, 1e-9  # float tolerance of the action section against the running profile
+
+
+def _action_vector(meta: dict, path: Path, field: str, size: int) -> list[float]:
+    value = _require(meta, path, "action", field)
+    if (not isinstance(value, list) or len(value) != size
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        raise PolicyError(f"{path}: action.{field} must be a list of {size} finite numbers, got {value!r}")
+    return [float(v) for v in value]
+
+
+def _check_action(meta: dict, path: Path, system, variant) -> None:
+    """The action section (what save_policy writes): center, scale, lower, upper finite numeric lists of the
+    action size, scale > 0, lower < upper, all equal (within float tolerance) to the running system's profile
+    (the runtime uses the profile's values, so a file that disagrees is corrupt or for another profile), and
+    lift the variant's lift."""
+    size = system.action_dim
+    got = {f: _action_vector(meta, path, f, size) for f in ("center", "scale", "lower", "upper")}
+    if not all(v > 0 for v in got["scale"]):
+        raise PolicyError(f"{path}: action.scale must be positive, got {got['scale']}")
+    if not all(lo < hi for lo, hi in zip(got["lower"], got["upper"])):
+        raise PolicyError(f"{path}: action.lower must be < action.upper, got {got['lower']} / {got['upper']}")
+    want = {"center": system.profile.action.center, "scale": system.profile.action.scale,
+            "lower": system.profile.limits.lower, "upper": system.profile.limits.upper}
+    for f, values in got.items():
+        ref = [float(v) for v in want[f]]
+        if not all(math.isclose(a, b, rel_tol=ACTION_RTOL, abs_tol=ACTION_ATOL) for a, b in zip(values, ref)):
+            raise PolicyError(f"{path}: action.{f} {values} differs from the running system's {ref} "
+                              f"(profile '{system.profile.name}'): a corrupt file or one for another profile")
+    lift = _require(meta, path, "action", "lift")
+    if lift != variant.lift.__name__:
+        raise PolicyError(f"{path}: action.lift is {lift!r}, variant {variant.key} uses '{variant.lift.__name__}'")
+
+
 def _normalisation(meta: dict, path: Path) -> tuple[str, float | None]:
     """(kind, clip) from observation.normalisation; absent: running_mean_std with the default clip."""
     norm = meta["observation"].get("normalisation", {})
@@ -285,8 +319,10 @@ def load_policy(path, system=None) -> Policy:
     """Load and validate a policy (.json, .npz or their stem). `system` defaults to the shipped profile.
 
     Raises PolicyError for: a missing file, unknown system/variant, a profile (or dt) that differs
-    from the running system's, an observation/action/weight shape mismatch, non-float or non-finite
-    weights, a bad normalisation (unknown kind, clip not a finite positive number); anything else a
+    from the running system's, an observation/action/weight shape mismatch, an action section (center,
+    scale, lower, upper, lift) that is malformed or differs from the running system's profile and the
+    variant's lift, non-float or non-finite weights, a bad normalisation (unknown kind, clip not a finite
+    positive number); anything else a
     malformed file trips is a PolicyError naming the file too.
     """
     stem = _stem(path)
@@ -332,6 +368,7 @@ def _load_policy(stem: Path, system) -> Policy:
     act_size = _require(meta, jpath, "action", "size")
     if act_size != system.action_dim:
         raise PolicyError(f"{jpath}: shape mismatch: action size {act_size}, system {system.name} has {system.action_dim}")
+    _check_action(meta, jpath, system, variant)
     hidden = _require(meta, jpath, "network", "hidden")
     activation = _require(meta, jpath, "network", "activation")
     if activation not in ACTIVATIONS:

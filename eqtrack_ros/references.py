@@ -383,7 +383,10 @@ def lissajous_references(system: System, n: int, seed: int = 0, duration: float 
     Candidate i is drawn with fold_in(PRNGKey(seed), i), in order; those whose u_d leaves the limits (shrunk
     by `margin`, actuator units) anywhere on [0, max(duration, FEASIBILITY_HORIZON_S)] (checked every control
     period) are skipped. So the first k references are the same whatever n >= k, and for every duration up to
-    100 s (the ROS reference publisher's draw `seed`, 60 s by default, is the evaluation's first reference)."""
+    100 s (the ROS reference publisher's draw `seed`, 60 s by default, is the evaluation's first reference).
+    Raises ValueError for n < 1."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"lissajous_references: n must be an integer >= 1, got {n!r}")
     key = jax.random.PRNGKey(seed)
     horizon = max(float(duration), FEASIBILITY_HORIZON_S)
     times = jnp.arange(0.0, horizon + 1e-6, system.dt, dtype=jnp.float32)
@@ -604,7 +607,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0)) + 1
         raise ReferenceFileError(
-            f"{path}:{lines[k]}:{col['t'] + 1} (t): time {t[k]!r} is not after the previous sample's {t[k - 1]!r}"
+            f"{path}:{lines[k]}:{col['t'] + 1} (t): time {t[k]:.6g} is not after the previous sample's {t[k - 1]:.6g}"
         )
     t = t - t[0]
 

@@ -362,3 +362,45 @@ def test_report_records_each_seeds_evaluation_in_its_policy_file(tmp_path):
     dropped = evaluate.write_json(ev, tmp_path / "dropped.json", timings=False)
     assert {"compile_s", "run_s"} <= set(kept["protocol"]) and not set(evaluate.TIMING_KEYS) & set(dropped["protocol"])
     assert json.loads((tmp_path / "dropped.json").read_text())["protocol"] == dropped["protocol"]
+
+
+def test_cli_report_links_resolve_from_the_reports_folder(tmp_path, capsys):
+    """`eqtrack report --out A/rep/R.md --figures B/figs` (neither inside the other, folders not yet there)
+    writes the report, and every image link resolves from the report's folder; a --runs root lacking some
+    variants says on stderr which rows come from the shipped policies."""
+    import re
+
+    runs = tmp_path / "runs"
+    _fake_policies(runs, 2)  # particle/tr3xr3 only
+    out, figs = tmp_path / "a" / "rep" / "R.md", tmp_path / "b" / "figs"
+    assert main(["report", "--out", str(out), "--figures", str(figs), "--runs", str(runs), "--system", "particle",
+                 "--trajectories", "1", "--duration", "2"]) == 0
+    err = capsys.readouterr().err
+    warning = next(line for line in err.splitlines() if line.startswith("warning: runs root"))
+    assert "particle/baseline, particle/r3, particle/tr3:" in warning and "tr3xr3" not in warning
+    text = out.read_text()
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert len(links) >= 5 and all(link.startswith("../../b/figs/") for link in links), links
+    for link in links:
+        assert (out.parent / link).is_file(), link
+    row = next(line for line in text.splitlines() if line.startswith("| particle | tr3xr3 |"))
+    assert f"2 seeds in {runs / 'particle' / 'tr3xr3'}" in row
+    assert "policies/particle/r3" in next(line for line in text.splitlines() if line.startswith("| particle | r3 |"))
+
+
+def test_protocol_checked_before_any_rollout():
+    """Library callers get a ConfigError (a ValueError) for a protocol that cannot be rolled out."""
+    import re
+
+    from eqtrack_ros.config import ConfigError
+    from eqtrack_ros.controllers import make_controller
+
+    c = make_controller(make_system("particle"), "pd")
+    for kw, words in (({"n": 0}, "references must be an integer >= 1, got 0"),
+                      ({"n": -3}, "got -3"),
+                      ({"duration": 0.0}, "at least one control period (0.05 s), got 0 s"),
+                      ({"duration": float("nan")}, "finite"),
+                      ({"initial_scale": float("nan")}, "initial-offset scale must be finite and >= 0, got nan"),
+                      ({"initial_scale": -0.5}, "got -0.5")):
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            evaluate.evaluate_controller(c, **{"n": 1, "duration": 2.0, **kw})

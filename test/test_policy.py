@@ -314,3 +314,45 @@ def test_shipped_seeds_load_and_include_the_default(variant):
     assert len(set(seeds)) == len(seeds)
     default = (d.parent / f"{variant.name}.npz").read_bytes()
     assert any(path.with_suffix(".npz").read_bytes() == default for path in paths)
+
+
+_ACTION_DAMAGE = {
+    "lift name": (["action", "lift"], "nope", "action.lift is 'nope', variant particle/tr3xr3 uses 'lift_add_reference'"),
+    "other variant's lift": (["action", "lift"], "lift_identity", "action.lift is 'lift_identity'"),
+    "string scale": (["action", "scale"], "abc", "action.scale must be a list of 3 finite numbers, got 'abc'"),
+    "string in scale": (["action", "scale"], [1.0, "1", 1.0], "action.scale must be a list of 3 finite numbers"),
+    "bool in center": (["action", "center"], [0.0, False, 0.0], "action.center must be a list of 3 finite numbers"),
+    "short scale": (["action", "scale"], [1.0, 1.0], "action.scale must be a list of 3 finite numbers"),
+    "nan lower": (["action", "lower"], [-1.0, float("nan"), -1.0], "action.lower must be a list of 3 finite numbers"),
+    "zero scale": (["action", "scale"], [0, 0, 0], "action.scale must be positive, got [0.0, 0.0, 0.0]"),
+    "negative scale": (["action", "scale"], [1.0, -1.0, 1.0], "action.scale must be positive"),
+    "lower above upper": (["action", "lower"], [2.0, -1.0, -1.0], "action.lower must be < action.upper"),
+    "scale differs": (["action", "scale"], [2.0, 1.0, 1.0], "action.scale [2.0, 1.0, 1.0] differs from the running"),
+    "center differs": (["action", "center"], [0.0, 0.0, 0.5], "action.center [0.0, 0.0, 0.5] differs"),
+    "upper differs": (["action", "upper"], [1.0, 1.0, 3.0], "action.upper [1.0, 1.0, 3.0] differs"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_ACTION_DAMAGE) + ["missing lift", "missing scale"])
+def test_action_section_validated(tmp_path, case):
+    """The action section is checked (what save_policy writes: the running profile's center, scale, limits and
+    the variant's lift); a file that disagrees is refused, naming the file and the field."""
+    import re
+
+    path, _ = write(tmp_path)
+    if case.startswith("missing"):
+        field = case.split()[1]
+        _edit_json(path, lambda m: m["action"].pop(field))
+        message = f"missing field 'action.{field}'"
+    else:
+        keys, value, message = _ACTION_DAMAGE[case]
+        _edit_json(path, _set(keys, value))
+    with pytest.raises(PolicyError, match=re.escape(message)) as exc:
+        load_policy(path)
+    assert str(path) in str(exc.value)
+
+
+def test_action_section_within_float_tolerance_loads(tmp_path):
+    path, _ = write(tmp_path, "quadrotor", "se2xr")
+    _edit_json(path, lambda m: m["action"].update(center=[v * (1 + 1e-9) for v in m["action"]["center"]]))
+    load_policy(path)

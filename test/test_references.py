@@ -451,3 +451,17 @@ def test_csv_round_trip_keeps_a_tilted_quadrotor_attitude(tmp_path):
     a, b = jax.jit(jax.vmap(ref.state))(ts), jax.jit(jax.vmap(back.state))(ts)
     err = np.asarray(jax.vmap(lambda A, B: lie.so3_angle(A.T @ B))(a.R, b.R))
     assert err.max() < 2e-4, err.max()  # the Euler yaw read back gave 2.4e-3 rad here
+
+
+@pytest.mark.parametrize("n", [0, -3])
+def test_lissajous_references_rejects_fewer_than_one(n):
+    """n < 1 is an error, not a batch of some other size (n = -3 used to give 5 references)."""
+    with pytest.raises(ValueError, match=f"n must be an integer >= 1, got {n}"):
+        rf.lissajous_references(make_system("particle"), n)
+
+
+def test_non_increasing_csv_times_print_plain_numbers(tmp_path):
+    p = _write(tmp_path, "t,x,y,z\n" + _rows(6) + "\n2.0,0,0,0\n" + _rows(3))
+    with pytest.raises(rf.ReferenceFileError) as exc:
+        rf.load_reference_csv(make_system("particle"), p)
+    assert str(exc.value).endswith(":8:1 (t): time 2 is not after the previous sample's 2.5"), str(exc.value)

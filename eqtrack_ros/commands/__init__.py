@@ -3,3 +3,107 @@
 A module adds its subparser(s) with `set_defaults(func=handler)`; handlers import heavy modules
 (jax, rclpy) lazily so `eqtrack --help` stays fast. New subcommands need no edit to cli.py.
 """
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import tempfile
+from pathlib import Path
+
+# --- shared checks of user input (each raises ConfigError: `eqtrack <cmd>: error: ...`, exit 2) ---------------
+# They run before any work, so a bad option never costs an evaluation or a training run first.
+
+
+def _config_error(message: str):
+    from ..config import ConfigError
+
+    return ConfigError(message)
+
+
+def require_count(flag: str, value: int, minimum: int = 1) -> int:
+    """An integer option that counts something (trajectories, samples, steps): at least `minimum`."""
+    if value < minimum:
+        raise _config_error(f"{flag} must be at least {minimum}, got {value}")
+    return value
+
+
+def require_number(flag: str, value: float, minimum: float | None = None, why: str = "") -> float:
+    """A float option that must be finite (and >= minimum when given); `why` explains the minimum."""
+    if not math.isfinite(value):
+        raise _config_error(f"{flag} must be a finite number, got {value}")
+    if minimum is not None and value < minimum:
+        raise _config_error(f"{flag} must be at least {minimum:g}{why}, got {value:g}")
+    return value
+
+
+def require_duration(flag: str, value: float, dt: float) -> float:
+    """A rollout duration: finite and at least one control period dt."""
+    return require_number(flag, value, dt, f" s (one control period of {dt:g} s)")
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _probe_directory(directory: Path) -> None:
+    """Raise OSError when no file can be created in the existing `directory` (a read-only or virtual file system)."""
+    fd, probe = tempfile.mkstemp(prefix=".eqtrack-probe-", dir=directory)
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _cannot_write(path, reason: str):
+    return _config_error(f"cannot write {path}: {reason}")
+
+
+def check_output_file(flag: str, path) -> Path:
+    """An output file: not a directory, and its directory exists or can be created and is writable. Nothing is
+    created or changed (an existing file is opened for appending and closed)."""
+    path = Path(path)
+    where = f"{path} ({flag})"
+    if path.is_dir():
+        raise _cannot_write(where, "is a directory")
+    try:
+        if path.exists():
+            with open(path, "a"):
+                pass
+            return path
+        anc = _nearest_existing(path.parent)
+        if not anc.is_dir():
+            raise _cannot_write(where, f"{anc} is not a directory")
+    except OSError as exc:
+        raise _cannot_write(where, exc.strerror or str(exc)) from None
+    _probe(where, anc)
+    return path
+
+
+def _probe(where: str, directory: Path) -> None:
+    try:
+        _probe_directory(directory)
+    except OSError as exc:
+        raise _cannot_write(where, f"cannot create files in {directory} ({exc.strerror or exc})") from None
+
+
+def check_output_dir(flag: str, path) -> Path:
+    """An output directory: a writable directory, or one that can be created (nothing is created here)."""
+    path = Path(path)
+    where = f"{path} ({flag})"
+    anc = _nearest_existing(path)
+    if not anc.is_dir():
+        raise _cannot_write(where, f"{anc} is not a directory")
+    _probe(where, anc)
+    return path
+
+
+@contextlib.contextmanager
+def writing(path):
+    """Around writing an output: an OSError becomes `cannot write PATH: reason` (ConfigError, exit 2)."""
+    try:
+        yield
+    except OSError as exc:
+        raise _cannot_write(path, exc.strerror or str(exc)) from None

@@ -29,6 +29,7 @@ def _print_summary(out: dict) -> None:
 
 def _cmd_evaluate(args) -> int:
     from .. import evaluate
+    from . import check_output_dir, check_output_file, require_count, require_duration, require_number, writing
     from ..config import ConfigError
     from ..policy import default_policy_path
     from ..systems import make_system
@@ -40,6 +41,13 @@ def _cmd_evaluate(args) -> int:
         raise ConfigError("need --controller NAME or --variant V [--policy FILE | --seeds-dir DIR]")
     if args.policy and args.seeds_dir:
         raise ConfigError("give either --policy or --seeds-dir, not both")
+    require_count("--trajectories", args.trajectories)
+    require_duration("--duration", args.duration, system.dt)
+    require_number("--initial-scale", args.initial_scale, 0.0)
+    if args.json:
+        check_output_file("--json", args.json)
+    if args.plots:
+        check_output_dir("--plots", args.plots)
     common = dict(n=args.trajectories, duration=args.duration, seed=args.seed, reference_file=args.reference_file,
                   initial_scale=args.initial_scale)
     t0 = time.perf_counter()
@@ -57,17 +65,31 @@ def _cmd_evaluate(args) -> int:
             paths = [Path(args.policy) if args.policy else default_policy_path(system.name, args.variant)]
         ev = evaluate.evaluate_policies(system, paths, variant=args.variant, **common)
     ev.info["wall_s"] = time.perf_counter() - t0
-    out = evaluate.write_json(ev, args.json) if args.json else ev.summary()
+    if args.json:
+        with writing(args.json):
+            out = evaluate.write_json(ev, args.json)
+    else:
+        out = ev.summary()
     _print_summary(out)
     if args.plots:
-        path = evaluate.plot_errors(ev, Path(args.plots) / f"{system.name}_{ev.controller.replace(':', '_').replace('/', '_')}.png")
+        path = Path(args.plots) / f"{system.name}_{ev.controller.replace(':', '_').replace('/', '_')}.png"
+        with writing(path):
+            evaluate.plot_errors(ev, path)
         print(f"  plot: {path}")
     return 0
 
 
 def _cmd_report(args) -> int:
     from .. import report
+    from ..systems import make_system, system_names
+    from . import check_output_dir, check_output_file, require_count, require_duration
 
+    # every check before the first evaluation (a standard-protocol report rewrites the policies' evaluation)
+    systems = [make_system(s) for s in (args.system or system_names())]  # an unknown --system: error now
+    require_count("--trajectories", args.trajectories)
+    require_duration("--duration", args.duration, max(s.dt for s in systems))
+    check_output_file("--out", args.out)
+    check_output_dir("--figures", args.figures)
     text = report.build_report(
         out=Path(args.out),
         figures=Path(args.figures),
@@ -83,8 +105,9 @@ def _cmd_report(args) -> int:
 
 
 def _common(p) -> None:
-    p.add_argument("--trajectories", type=int, default=20, help="number of planned references (default 20)")
-    p.add_argument("--duration", type=float, default=100.0, help="seconds per rollout (default 100)")
+    p.add_argument("--trajectories", type=int, default=20, help="number of planned references, >= 1 (default 20)")
+    p.add_argument("--duration", type=float, default=100.0,
+                   help="seconds per rollout, at least one control period (default 100)")
     p.add_argument("--seed", type=int, default=0, help="reference + initial-state seed (default 0)")
 
 
@@ -98,7 +121,8 @@ def register(sub) -> None:
     p.add_argument("--controller", help="analytic controller: particle pd | astrobee geometric | quadrotor geometric")
     p.add_argument("--reference-file", help="CSV reference (see references.py) instead of Lissajous references")
     p.add_argument("--initial-scale", type=float, default=1.0,
-                   help="scale of the initial offsets from the reference start (1 = the profile's training offsets)")
+                   help="scale (finite, >= 0) of the initial offsets from the reference start (1 = the profile's "
+                        "training offsets)")
     p.add_argument("--profile", help="profile YAML instead of the shipped one")
     _common(p)
     p.add_argument("--json", help="write the summary JSON here")
@@ -111,7 +135,10 @@ def register(sub) -> None:
     p.add_argument("--runs", help="a root with <system>/<variant>/seed_<k>.json holding every seed (default: "
                                   "policies/<system>/<variant>/ if present, else the shipped best-seed policy); "
                                   "not make_policies' runs/policies, whose seeds are in <system>_seed<k>/ "
-                                  "directories (its policies/ copy gathers them)")
+                                  "directories (its policies/ copy gathers them). A root that does not exist, or "
+                                  "has seeds for none of the reported systems' variants, is an error; a variant "
+                                  "it lacks is reported from the shipped policies, with a warning on stderr "
+                                  "and the shipped path in the table's source column")
     p.add_argument("--system", action="append", help="only these systems (repeatable)")
     _common(p)
     p.set_defaults(func=_cmd_report)

@@ -16,6 +16,12 @@ def _cmd_replay(args) -> int:
         return 2
     from ..replay import format_report, replay_offline
     from ..ros import enable_compile_cache
+    from . import check_output_dir, check_output_file, writing
+
+    if args.json:  # before the replay: a bad output path must not cost the recomputation first
+        check_output_file("--json", args.json)
+    if args.plots:
+        check_output_dir("--plots", args.plots)
 
     enable_compile_cache()  # the same control step as the tracker node: reuse its compilations
 
@@ -29,8 +35,10 @@ def _cmd_replay(args) -> int:
         print(f"eqtrack replay: warning: {report['recovered']}", file=sys.stderr)
     print(format_report(report))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2, allow_nan=False, default=_nan_free) + "\n")
+        text = json.dumps(report, indent=2, allow_nan=False, default=_nan_free) + "\n"
+        with writing(args.json):
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(text)
     if args.tolerance is not None:
         worst = report["commands"]["actuator"]["max_abs"]
         if not worst <= args.tolerance:  # also fails on nan (nothing compared)

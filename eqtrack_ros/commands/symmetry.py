@@ -9,11 +9,16 @@ from pathlib import Path
 
 def _cmd_verify_symmetry(args) -> int:
     from .. import verify
+    from ..config import ConfigError
     from ..quotients import all_variants, get_variant
     from ..systems import make_system
+    from . import check_output_file, require_count, writing
 
     if args.variant and not args.system:
-        raise SystemExit("eqtrack verify-symmetry: --variant needs --system")
+        raise ConfigError("--variant needs --system (a variant name is per system)")
+    require_count("--samples", args.samples)
+    if args.json:
+        check_output_file("--json", args.json)
     if args.system:
         variants = [get_variant(args.system, args.variant)] if args.variant else None
         if variants is None:
@@ -28,8 +33,10 @@ def _cmd_verify_symmetry(args) -> int:
     ]
     print(verify.format_table(reports))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps([r.as_dict() for r in reports], indent=2) + "\n")
+        text = json.dumps([r.as_dict() for r in reports], indent=2) + "\n"
+        with writing(args.json):
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.json).write_text(text)
     failed = [f"{r.system}/{r.variant}" for r in reports if not r.passed]
     if failed:
         print(f"FAILED: {', '.join(failed)} exceed the tolerance", file=sys.stderr)
@@ -43,7 +50,10 @@ def _cmd_rollout(args) -> int:
     import jax.numpy as jnp
 
     from ..tracking import TrackingEnv
+    from . import require_count
 
+    require_count("--steps", args.steps)
+    require_count("--envs", args.envs)
     env = TrackingEnv(args.system, args.variant)
     keys = jax.random.split(jax.random.PRNGKey(args.seed), args.envs)
     obs, state = jax.vmap(env.reset)(keys)
@@ -69,7 +79,7 @@ def register(sub) -> None:
     p.add_argument("--system", help="one system (default: all)")
     p.add_argument("--variant", help="one variant of --system (default: all of them)")
     p.add_argument("--profile", help="profile YAML to use instead of the shipped one")
-    p.add_argument("--samples", type=int, default=512, help="random (s, u, g) triples per variant")
+    p.add_argument("--samples", type=int, default=512, help="random (s, u, g) triples per variant (>= 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", help="write the residual table to this JSON file")
     p.set_defaults(func=_cmd_verify_symmetry)
@@ -77,7 +87,7 @@ def register(sub) -> None:
     p = sub.add_parser("rollout", help="roll out the tracking MDP with a = 0 (a smoke test of the environment)")
     p.add_argument("--system", required=True)
     p.add_argument("--variant", help="default: the full reduction")
-    p.add_argument("--steps", type=int, default=200)
-    p.add_argument("--envs", type=int, default=16)
+    p.add_argument("--steps", type=int, default=200, help="control steps (>= 1)")
+    p.add_argument("--envs", type=int, default=16, help="environments rolled out together (>= 1)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_rollout)
