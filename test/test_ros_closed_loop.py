@@ -237,9 +237,9 @@ BAD_OPTIONS = {
     "policy_with_controller": (["--controller", "pd", "--policy", "x.json"], "--policy applies only to the learned"),
     "exe_dir": (["--exe-dir", "{tmp}"], "no sim, reference, tracker executable there"),
     "bag_exists": (["--bag", "{tmp}"], "exists already"),
-    "bag_uncreatable": (["--bag", "{tmp}/afile/bag"], "cannot create its directory"),
-    "json_directory": (["--json", "{tmp}"], "is a directory"),
-    "json_unwritable": (["--json", "/proc/eqtrack-summary.json"], "cannot be written"),
+    "bag_uncreatable": (["--bag", "{tmp}/afile/bag"], "/afile is not a directory"),
+    "json_directory": (["--json", "{tmp}"], "(--json): is a directory"),
+    "json_unwritable": (["--json", "/proc/eqtrack-summary.json"], "cannot write /proc/eqtrack-summary.json (--json)"),
     "reference_missing": (["--reference-file", "{tmp}/absent.csv"], "absent.csv"),
 }
 
@@ -254,7 +254,7 @@ def test_closed_loop_checks_its_options_before_starting(case, tmp_path):
     check_args(build_parser().parse_args(base))  # the defaults fly
     with pytest.raises(ValueError, match=re.escape(expect)):
         check_args(build_parser().parse_args(base + [a.format(tmp=tmp_path) for a in argv]))
-    assert not (tmp_path / "new").exists() or not any((tmp_path / "new").iterdir())  # nothing left behind
+    assert not (tmp_path / "new").exists()  # nothing created
 
 
 def test_closed_loop_bad_option_exits_2_before_any_process(tmp_path):

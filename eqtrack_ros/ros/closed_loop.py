@@ -99,20 +99,6 @@ def stop_all(procs: dict, timeout: float = 15.0) -> dict:
     return {name: stop_process(procs[name], timeout) for name in STOP_ORDER if name in procs}
 
 
-def _writable_file(flag: str, path: Path):
-    """ValueError unless `path` can be created/overwritten as a file (its parent is made if missing)."""
-    if path.is_dir():
-        raise ValueError(f"{flag} {path}: is a directory (it names the file to write)")
-    existed = path.exists()
-    try:  # appending nothing, and removing the file again if it is new: a real write check
-        path.parent.mkdir(parents=True, exist_ok=True)
-        open(path, "a").close()
-        if not existed:
-            path.unlink()
-    except OSError as exc:
-        raise ValueError(f"{flag} {path}: cannot be written ({exc.strerror})") from None
-
-
 def check_args(args):
     """ValueError naming the first option that cannot fly, before any process starts (main: exit 2).
 
@@ -153,16 +139,14 @@ def check_args(args):
     if not args.bag:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         args.bag = str(Path("runs") / "bags" / f"{args.system}-{stamp}-{os.getpid()}")
+    from ..commands import check_output_dir, check_output_file
+
     bag = Path(args.bag)
     if bag.exists():
         raise ValueError(f"--bag {bag}: exists already; choose another (a bag is never overwritten)")
-    try:
-        bag.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"--bag {bag}: cannot create its directory ({exc.strerror})") from None
-    _writable_file("--bag", bag.parent / (bag.name + ".probe"))
+    check_output_dir("--bag", bag)  # ConfigError (a ValueError): creates nothing
     if args.json:
-        _writable_file("--json", Path(args.json))
+        check_output_file("--json", args.json)
 
 
 def fly(args) -> dict:
