@@ -36,7 +36,16 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """PPO hyper-parameters for one system (configs/<system>.yaml), shared by all its variants."""
+    """PPO hyper-parameters for one system (configs/<system>.yaml), shared by all its variants.
+
+    Allowed values (validate_config refuses anything else before training, naming field, value and range;
+    the table is CONFIG_RANGES): total_steps, num_envs, num_steps, update_epochs, num_minibatches integers
+    >= 1, and num_minibatches divides num_envs * num_steps; gamma in (0, 1]; gae_lambda and
+    lr_final_fraction in [0, 1]; clip_eps, max_grad_norm, lr, adam_eps, obs_clip, reward_scale > 0;
+    ent_coef, vf_coef, smooth_temporal, smooth_spatial, smooth_spatial_std >= 0; init_log_std in [-20, 2];
+    return_threshold any number; all of these finite. actor_hidden/critic_hidden: widths >= 1 (an empty
+    list is a linear map); activation tanh or relu.
+    """
 
     total_steps: int  # env steps per seed (overridden by `eqtrack train --steps`)
     num_envs: int  # parallel environments per seed
@@ -89,17 +98,81 @@ def load_config(system_name: str | None = None, path: str | Path | None = None) 
     return c
 
 
+_INF = float("inf")
+
+# Allowed range of every numeric PPOConfig field: (low, low included, high, high included). Integers are
+# counts (>= 1); every float must also be finite (NaN and ±inf are refused). validate_config checks them
+# (load_config and make_trainer call it) before anything is trained, so a bad value never trains, and
+# never ends in an unloadable policy file.
+CONFIG_RANGES: dict[str, tuple[float, bool, float, bool]] = {
+    "total_steps": (1, True, _INF, False),
+    "num_envs": (1, True, _INF, False),
+    "num_steps": (1, True, _INF, False),
+    "update_epochs": (1, True, _INF, False),
+    "num_minibatches": (1, True, _INF, False),  # and it must divide num_envs * num_steps
+    "gamma": (0.0, False, 1.0, True),
+    "gae_lambda": (0.0, True, 1.0, True),
+    "clip_eps": (0.0, False, _INF, False),
+    "ent_coef": (0.0, True, _INF, False),
+    "vf_coef": (0.0, True, _INF, False),
+    "max_grad_norm": (0.0, False, _INF, False),
+    "lr": (0.0, False, _INF, False),
+    "lr_final_fraction": (0.0, True, 1.0, True),
+    "adam_eps": (0.0, False, _INF, False),
+    "init_log_std": (-20.0, True, 2.0, True),  # std e^-20 .. e^2 in the env's action units
+    "obs_clip": (0.0, False, _INF, False),  # checked also with normalize_observations false (then unused)
+    "reward_scale": (0.0, False, _INF, False),
+    "return_threshold": (-_INF, False, _INF, False),  # any finite number
+    "smooth_temporal": (0.0, True, _INF, False),
+    "smooth_spatial": (0.0, True, _INF, False),
+    "smooth_spatial_std": (0.0, True, _INF, False),
+}
+_INT_FIELDS = ("total_steps", "num_envs", "num_steps", "update_epochs", "num_minibatches")
+
+
+def _fmt(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() else repr(x)
+
+
+def describe_range(name: str) -> str:
+    """The allowed values of a numeric PPOConfig field in words, e.g. 'in (0, 1]', '> 0 (finite)'."""
+    lo, lo_in, hi, hi_in = CONFIG_RANGES[name]
+    if lo == -_INF and hi == _INF:
+        return "a finite number"
+    if name in _INT_FIELDS:
+        return f"an integer >= {_fmt(lo)}"
+    if hi == _INF:
+        return f"{'>=' if lo_in else '>'} {_fmt(lo)} (finite)"
+    return f"in {'[' if lo_in else '('}{_fmt(lo)}, {_fmt(hi)}{']' if hi_in else ')'}"
+
+
+def _in_range(name: str, v) -> bool:
+    if isinstance(v, bool):
+        return False
+    if name in _INT_FIELDS:
+        if not isinstance(v, (int, np.integer)):
+            return False
+    elif not isinstance(v, (int, float, np.integer, np.floating)) or not np.isfinite(v):
+        return False
+    lo, lo_in, hi, hi_in = CONFIG_RANGES[name]
+    return (v >= lo if lo_in else v > lo) and (v <= hi if hi_in else v < hi)
+
+
 def validate_config(c: PPOConfig, where: str = "config") -> None:
+    """Every field in its range (CONFIG_RANGES), the activation known, the batch divisible into minibatches;
+    otherwise ConfigError naming the field, its value and what is allowed."""
+    for name in CONFIG_RANGES:
+        v = getattr(c, name)
+        if not _in_range(name, v):
+            raise cfg.ConfigError(f"{where}: {name} must be {describe_range(name)}, got {v!r}")
+    for name in ("actor_hidden", "critic_hidden"):
+        v = getattr(c, name)
+        if not all(isinstance(h, (int, np.integer)) and not isinstance(h, bool) and h >= 1 for h in v):
+            raise cfg.ConfigError(f"{where}: {name} must be a list of layer widths, each an integer >= 1, got {list(v)!r}")
     if c.activation not in ("tanh", "relu"):
         raise cfg.ConfigError(f"{where}: activation must be tanh or relu, got '{c.activation}'")
     if c.batch_size % c.num_minibatches:
         raise cfg.ConfigError(f"{where}: num_envs * num_steps ({c.batch_size}) must divide into {c.num_minibatches} minibatches")
-    for name in ("num_envs", "num_steps", "update_epochs", "num_minibatches", "total_steps"):
-        if getattr(c, name) < 1:
-            raise cfg.ConfigError(f"{where}: {name} must be >= 1")
-    for name in ("smooth_temporal", "smooth_spatial", "smooth_spatial_std"):
-        if not getattr(c, name) >= 0:
-            raise cfg.ConfigError(f"{where}: {name} must be >= 0, got {getattr(c, name)}")
 
 
 # --- networks ---------------------------------------------------------------------------------

@@ -141,6 +141,44 @@ def test_smoothness_config_validated():
         ppo.validate_config(ppo.replace(ppo.load_config("particle"), smooth_spatial_std=float("nan")))
 
 
+@pytest.mark.parametrize("field, bad, allowed", [
+    ("total_steps", 0, "an integer >= 1"), ("num_envs", 0, "an integer >= 1"), ("num_steps", -1, "an integer >= 1"),
+    ("update_epochs", 0, "an integer >= 1"), ("num_minibatches", 0, "an integer >= 1"),
+    ("gamma", 1.5, "in (0, 1]"), ("gamma", 0.0, "in (0, 1]"), ("gae_lambda", -0.1, "in [0, 1]"),
+    ("gae_lambda", 1.01, "in [0, 1]"), ("clip_eps", 0.0, "> 0 (finite)"), ("ent_coef", -0.01, ">= 0 (finite)"),
+    ("vf_coef", -1.0, ">= 0 (finite)"), ("max_grad_norm", 0.0, "> 0 (finite)"), ("lr", -1.0, "> 0 (finite)"),
+    ("lr", float("nan"), "> 0 (finite)"), ("lr_final_fraction", 1.5, "in [0, 1]"), ("adam_eps", 0.0, "> 0 (finite)"),
+    ("init_log_std", 5.0, "in [-20, 2]"), ("obs_clip", -1.0, "> 0 (finite)"), ("obs_clip", float("inf"), "> 0 (finite)"),
+    ("reward_scale", 0.0, "> 0 (finite)"), ("return_threshold", float("inf"), "a finite number"),
+    ("smooth_temporal", -1.0, ">= 0 (finite)"), ("smooth_spatial", float("inf"), ">= 0 (finite)"),
+    ("smooth_spatial_std", float("nan"), ">= 0 (finite)"),
+])
+def test_config_ranges_validated(field, bad, allowed):
+    """Every numeric field is range-checked up front (before training; obs_clip -1 used to train and end in an
+    unloadable policy file, gamma 1.5 and lr -1 trained without complaint); the message names field, value, range."""
+    c = ppo.replace(ppo.load_config("particle"), **{field: bad})
+    with pytest.raises(cfg.ConfigError) as exc:
+        ppo.validate_config(c, "my.yaml")
+    assert str(exc.value) == f"my.yaml: {field} must be {allowed}, got {bad!r}"
+
+
+def test_config_ranges_cover_every_numeric_field():
+    import dataclasses
+
+    numeric = {f.name for f in dataclasses.fields(ppo.PPOConfig) if f.type in ("int", "float")}
+    assert numeric == set(ppo.CONFIG_RANGES)
+    base = ppo.load_config("particle")
+    for kw in (dict(gamma=1.0), dict(gae_lambda=0.0), dict(gae_lambda=1.0), dict(ent_coef=0.0), dict(vf_coef=0.0),
+               dict(lr_final_fraction=0.0), dict(lr_final_fraction=1.0), dict(return_threshold=-500.0),
+               dict(init_log_std=-20.0), dict(actor_hidden=())):  # the boundaries themselves are allowed
+        ppo.validate_config(ppo.replace(base, **kw))
+    for kw, msg in ((dict(actor_hidden=(16, 0)), "actor_hidden must be a list of layer widths, each an integer >= 1"),
+                    (dict(num_minibatches=3), "must divide into 3 minibatches"),
+                    (dict(activation="gelu"), "activation must be tanh or relu")):
+        with pytest.raises(cfg.ConfigError, match=msg):
+            ppo.validate_config(ppo.replace(base, **kw))
+
+
 def test_particle_full_reduction_return_rises():
     """A CI-sized run of the shipped particle config: the mean episode return must rise clearly."""
     c = ppo.load_config("particle")

@@ -11,10 +11,13 @@ variant's run is DIR/<variant>/, and DIR/ also gets summary.json and the Fig. 1 
 from __future__ import annotations
 
 import csv
+import hashlib
+import io
 import json
 import subprocess
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -43,38 +46,138 @@ def git_commit() -> str:
 
 
 def save_checkpoint(out: Path, rs, done: int, metrics: dict, run: dict) -> None:
-    """Training state leaves + metrics so far; written atomically (tmp file, then rename)."""
+    """Training state leaves + metrics so far, as a consistent pair checkpoint.npz + checkpoint.json.
+
+    checkpoint.json records the sha256 of the checkpoint.npz it belongs to (`npz_sha256`). Both new files are
+    written complete under temporary names before either replaces the old pair, so a kill at any moment
+    leaves either the old pair, the new pair, or (killed between the two renames) the new checkpoint.npz
+    beside the old checkpoint.json and the new checkpoint.tmp.json, which `resume_meta` then uses."""
     import jax
 
     leaves = jax.tree_util.tree_leaves(rs)
     arrays = {f"leaf_{i}": np.asarray(x) for i, x in enumerate(leaves)}
     arrays.update({f"metric.{k}": v for k, v in metrics.items()})
-    tmp = out / "checkpoint.tmp.npz"
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
-    tmp.replace(out / "checkpoint.npz")
-    meta = dict(run, done_updates=done, leaves=len(leaves))
-    (out / "checkpoint.tmp.json").write_text(json.dumps(meta, indent=2) + "\n")
-    (out / "checkpoint.tmp.json").replace(out / "checkpoint.json")
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)
+    blob = buf.getvalue()
+    meta = dict(run, done_updates=done, leaves=len(leaves), npz_sha256=hashlib.sha256(blob).hexdigest())
+    tmp_npz, tmp_json = out / "checkpoint.tmp.npz", out / "checkpoint.tmp.json"
+    tmp_npz.write_bytes(blob)
+    tmp_json.write_text(json.dumps(meta, indent=2) + "\n")
+    tmp_npz.replace(out / "checkpoint.npz")
+    tmp_json.replace(out / "checkpoint.json")
 
 
-def load_checkpoint(out: Path, template):
-    """(RunnerState, done_updates, metrics) from DIR/checkpoint.*, checked against `template`'s tree."""
+# checkpoint.json fields a resume reads, with their JSON types
+CHECKPOINT_FIELDS = {"system": str, "variant": str, "seeds": list, "steps": int, "num_updates": int,
+                     "chunk_updates": int, "done_updates": int, "leaves": int}
+
+
+def read_checkpoint_json(path: Path) -> dict:
+    """checkpoint.json (or checkpoint.tmp.json) as a dict with CHECKPOINT_FIELDS; ConfigError naming the file
+    and the problem otherwise."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise cfg.ConfigError(f"{path}: not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise cfg.ConfigError(f"{path}: cannot read it: {getattr(exc, 'strerror', None) or exc}") from None
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, expected a JSON object, got {type(meta).__name__}")
+    for key, tp in CHECKPOINT_FIELDS.items():
+        v = meta.get(key)
+        if not isinstance(v, tp) or isinstance(v, bool):
+            raise cfg.ConfigError(f"{path}: damaged checkpoint, '{key}' is {v!r}, expected a JSON {tp.__name__}")
+    if not meta["seeds"] or not all(isinstance(x, int) and not isinstance(x, bool) for x in meta["seeds"]):
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, 'seeds' is {meta['seeds']!r}, expected a list of integers")
+    if not 1 <= meta["done_updates"] <= meta["num_updates"]:
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, done_updates {meta['done_updates']} is not in "
+                              f"1..num_updates ({meta['num_updates']})")
+    return meta
+
+
+def _npz_bytes(out: Path) -> bytes:
+    path = out / "checkpoint.npz"
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise cfg.ConfigError(f"{path}: not found: the checkpoint's training state is missing "
+                              f"({out / 'checkpoint.json'} cannot be resumed without it)") from None
+    except OSError as exc:
+        raise cfg.ConfigError(f"{path}: cannot read it: {exc.strerror or exc}") from None
+
+
+def resume_meta(out: Path, announce: bool = True) -> dict:
+    """The checkpoint.json that belongs to DIR/checkpoint.npz: checkpoint.json itself, or after a save that was
+    killed between its two renames the complete checkpoint.tmp.json written for that npz. A pair that does not
+    belong together is refused (ConfigError): a resume never continues from an inconsistent pair."""
+    path = out / "checkpoint.json"
+    meta = read_checkpoint_json(path)
+    if "npz_sha256" not in meta:  # written before checkpoints recorded the hash: load_checkpoint's checks only
+        return meta
+    digest = hashlib.sha256(_npz_bytes(out)).hexdigest()
+    if meta["npz_sha256"] == digest:
+        return meta
+    tmp = out / "checkpoint.tmp.json"
+    try:
+        newer = read_checkpoint_json(tmp) if tmp.is_file() else None
+    except cfg.ConfigError:
+        newer = None
+    if newer is not None and newer.get("npz_sha256") == digest:
+        if announce:
+            print(f"{out}: the last checkpoint save was interrupted; resuming from its complete state "
+                  f"(update {newer['done_updates']}, {tmp.name})")
+        return newer
+    raise cfg.ConfigError(f"{out / 'checkpoint.npz'}: does not match {path} (update {meta['done_updates']}): its "
+                          "sha256 differs from the one recorded there (a damaged file, or one of another save); the "
+                          "checkpoint pair is inconsistent and cannot be resumed; start the run again with --overwrite")
+
+
+def load_checkpoint(out: Path, template, meta: dict | None = None):
+    """(RunnerState, done_updates, metrics) from DIR/checkpoint.*, checked against `template`'s tree and against
+    `meta` (default: resume_meta(out)); a missing, damaged or mismatched file is a ConfigError naming it."""
     import jax
 
-    meta = json.loads((out / "checkpoint.json").read_text())
-    with np.load(out / "checkpoint.npz") as data:
-        leaves_t, treedef = jax.tree_util.tree_flatten(template)
-        if meta["leaves"] != len(leaves_t):
-            raise cfg.ConfigError(f"{out}/checkpoint.npz: {meta['leaves']} arrays, this code expects {len(leaves_t)}")
-        leaves = []
-        for i, t in enumerate(leaves_t):
-            a = data[f"leaf_{i}"]
-            if a.shape != t.shape:
-                raise cfg.ConfigError(f"{out}/checkpoint.npz: leaf {i} has shape {a.shape}, expected {t.shape}")
-            leaves.append(a.astype(t.dtype))
-        metrics = {k[len("metric."):]: data[k] for k in data.files if k.startswith("metric.")}
-    return jax.tree_util.tree_unflatten(treedef, leaves), int(meta["done_updates"]), metrics
+    meta = resume_meta(out) if meta is None else meta
+    path = out / "checkpoint.npz"
+    blob = _npz_bytes(out)
+    if "npz_sha256" in meta and meta["npz_sha256"] != hashlib.sha256(blob).hexdigest():
+        raise cfg.ConfigError(f"{path}: changed while resuming (its sha256 differs from the checkpoint's)")
+    leaves_t, treedef = jax.tree_util.tree_flatten(template)
+    if meta["leaves"] != len(leaves_t):
+        raise cfg.ConfigError(f"{path}: {meta['leaves']} arrays, this code expects {len(leaves_t)}")
+    try:
+        with np.load(io.BytesIO(blob)) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, not a readable .npz file ({exc})") from None
+    leaves = []
+    for i, t in enumerate(leaves_t):
+        a = arrays.get(f"leaf_{i}")
+        if a is None:
+            raise cfg.ConfigError(f"{path}: damaged checkpoint, array leaf_{i} is missing")
+        if a.shape != t.shape:
+            raise cfg.ConfigError(f"{path}: leaf {i} has shape {a.shape}, expected {t.shape}")
+        leaves.append(a.astype(t.dtype))
+    metrics = {k[len("metric."):]: v for k, v in arrays.items() if k.startswith("metric.")}
+    state = jax.tree_util.tree_unflatten(treedef, leaves)
+    # the state and the metrics must be at the update checkpoint.json names (also for checkpoints without a hash)
+    done = meta["done_updates"]
+    at = sorted({int(u) for u in np.ravel(np.asarray(state.update))})
+    if at != [done]:
+        raise cfg.ConfigError(f"{path}: the training state is at update {at[0] if len(at) == 1 else at}, but "
+                              f"checkpoint.json says {done}: the checkpoint pair is inconsistent and cannot be "
+                              "resumed; start the run again with --overwrite")
+    n_seeds = len(meta["seeds"])
+    bad = [k for k, v in metrics.items() if v.ndim != 2 or v.shape != (n_seeds, done)]
+    if not metrics or bad:
+        raise cfg.ConfigError(f"{path}: damaged checkpoint, metrics {bad or '(none)'} are not {n_seeds} seeds x "
+                              f"{done} updates")
+    return state, done, metrics
 
 
 # --- outputs -----------------------------------------------------------------------------------------
@@ -169,7 +272,8 @@ def default_chunk(num_updates: int) -> int:
 # --- one run ------------------------------------------------------------------------------------------
 
 
-RUN_FILES = ("checkpoint.json", "checkpoint.npz", "run.json", "policy.json", "policy.npz", "curves.csv", "curve.png",
+RUN_FILES = ("checkpoint.json", "checkpoint.npz", "checkpoint.tmp.json", "checkpoint.tmp.npz", "run.json", "policy.json",
+             "policy.npz", "curves.csv", "curve.png",
              "config.yaml", "git_commit.txt")
 
 
@@ -218,12 +322,12 @@ def train_one(system_name, variant_name, seeds, steps, out: Path, ppo_config, ch
     start, metrics, state = 0, {}, None
     elapsed_before = 0.0
     if resume:
-        meta = json.loads((out / "checkpoint.json").read_text())
+        meta = resume_meta(out, announce=False)  # _cmd_train / _interrupted_run announced it
         for k in ("system", "variant", "seeds", "steps", "chunk_updates", "config_hash", "profile_hash"):
             if meta.get(k) != run[k]:
                 raise cfg.ConfigError(f"{out}/checkpoint.json: '{k}' is {meta.get(k)!r}, this run has {run[k]!r}")
         template = jax.eval_shape(jax.vmap(trainer.init), ppo.seed_keys(seeds))
-        state, start, metrics = load_checkpoint(out, template)
+        state, start, metrics = load_checkpoint(out, template, meta)
         elapsed_before = float(meta.get("train_seconds", 0.0))
     else:
         (out / "config.yaml").write_text(
@@ -346,16 +450,87 @@ def draw_fig1(system_name: str, out: Path, variants, threshold: float) -> Path:
     return path
 
 
+MAX_SEED = 2**32 - 1  # jax.random.PRNGKey(seed) of a larger seed equals that of seed mod 2**32
+
+
+def _check_flags(args) -> None:
+    """Ranges and combinations of the options, before anything is read, trained or written."""
+    for flag, value, low in (("--steps", args.steps, 1), ("--seeds", args.seeds, 1),
+                             ("--first-seed", args.first_seed, 0), ("--checkpoint-every", args.checkpoint_every, 1),
+                             ("--check-envs", args.check_envs, 0), ("--stop-after", args.stop_after, 1)):
+        if value is not None and value < low:
+            raise cfg.ConfigError(f"{flag} must be >= {low}, got {value}")
+    last = (args.first_seed or 0) + (args.seeds or 1) - 1
+    if last > MAX_SEED:
+        raise cfg.ConfigError(f"seeds up to {last} requested (--first-seed {args.first_seed or 0}, --seeds "
+                              f"{args.seeds or 1}): seeds must be <= {MAX_SEED} (larger ones repeat the smaller ones' "
+                              "random streams)")
+    if args.resume:
+        for flag, given in (("--all-variants", args.all_variants), ("--overwrite", args.overwrite),
+                            ("--skip-done", args.skip_done)):
+            if given:
+                raise cfg.ConfigError(f"{flag} cannot be combined with --resume (--resume continues the one run in "
+                                      f"{args.resume}; to continue interrupted --all-variants runs, repeat that "
+                                      "command with --skip-done)")
+        return
+    if args.skip_done and not args.all_variants:
+        raise cfg.ConfigError("--skip-done only applies with --all-variants")
+
+
+def _check_resume_flags(args, out: Path, meta: dict) -> None:
+    """Options given with --resume must name the checkpointed run's own settings; a different value is an error
+    (a resumed run keeps its settings, so that it ends as the uninterrupted run would have)."""
+    from .. import ppo
+    from ..quotients import get_variant
+
+    def conflict(flag, given, recorded):
+        raise cfg.ConfigError(f"{flag} {given} conflicts with the run being resumed in {out} ({recorded}); "
+                              f"--resume continues a run with its own settings: omit {flag} or give the same value")
+
+    if args.system is not None and args.system != meta["system"]:
+        conflict("--system", args.system, f"system {meta['system']}")
+    if args.variant is not None and get_variant(meta["system"], args.variant).name != meta["variant"]:
+        conflict("--variant", args.variant, f"variant {meta['variant']}")
+    if args.seeds is not None and args.seeds != len(meta["seeds"]):
+        conflict("--seeds", args.seeds, f"{len(meta['seeds'])} seed(s) {meta['seeds']}")
+    if args.first_seed is not None and args.first_seed != meta["seeds"][0]:
+        conflict("--first-seed", args.first_seed, f"seeds {meta['seeds']}")
+    if args.steps is not None and args.steps != meta["steps"]:
+        conflict("--steps", args.steps, f"--steps {meta['steps']}, {meta['num_updates']} updates")
+    if args.checkpoint_every is not None and args.checkpoint_every != meta["chunk_updates"]:
+        conflict("--checkpoint-every", args.checkpoint_every, f"checkpoint every {meta['chunk_updates']} updates")
+    if args.out is not None and Path(args.out).resolve() != out.resolve():
+        conflict("--out", args.out, "a resumed run writes into its own directory")
+    if args.config is not None:
+        given = ppo.load_config(meta["system"], args.config)
+        if cfg.stable_hash(ppo.replace(given, total_steps=int(meta["steps"]))) != meta.get("config_hash"):
+            conflict("--config", args.config, f"its config is {out / 'config.yaml'}, which differs")
+
+
+def _budget_note(c, steps: int, source: str) -> str | None:
+    """One line when the env-step budget is not a whole number of updates (it is rounded: see --steps)."""
+    n_up = c.num_updates(steps)
+    total = n_up * c.batch_size
+    if total == steps:
+        return None
+    how = "down" if total < steps else "up (one update is the minimum)"
+    return (f"note: the budget of {steps:,} env steps per seed ({source}) is rounded {how} to {total:,}: "
+            f"{n_up} update{'s' if n_up != 1 else ''} of {c.batch_size:,} steps "
+            f"(num_envs {c.num_envs} x num_steps {c.num_steps})")
+
+
 def _cmd_train(args) -> int:
     from .. import ppo
     from ..quotients import get_variant, variant_names
     from ..systems import make_system
 
+    _check_flags(args)
     if args.resume:
         out = Path(args.resume)
         if not (out / "checkpoint.json").is_file():
             raise cfg.ConfigError(f"{out}: no checkpoint.json to resume from")
-        meta = json.loads((out / "checkpoint.json").read_text())
+        meta = resume_meta(out)
+        _check_resume_flags(args, out, meta)
         c = ppo.load_config(path=out / "config.yaml")
         s = train_one(meta["system"], meta["variant"], meta["seeds"], meta["steps"], out, c,
                       chunk_updates=meta["chunk_updates"], resume=True, stop_after=args.stop_after,
@@ -365,10 +540,20 @@ def _cmd_train(args) -> int:
     if not args.system:
         raise cfg.ConfigError("--system is required (or --resume DIR)")
     make_system(args.system)
+    if args.variant is not None:
+        variant = get_variant(args.system, args.variant).name  # unknown: an error, also with --all-variants
+        if args.all_variants:
+            raise cfg.ConfigError(f"--variant {args.variant} and --all-variants conflict: give one variant or all")
+    else:
+        variant = get_variant(args.system).name
     c = ppo.load_config(args.system, args.config)
-    steps = args.steps or c.total_steps
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    steps = args.steps if args.steps is not None else c.total_steps
+    note = _budget_note(c, steps, "--steps" if args.steps is not None else "the config's total_steps")
+    first = 0 if args.first_seed is None else args.first_seed
+    seeds = list(range(first, first + (1 if args.seeds is None else args.seeds)))
     out = Path(args.out or f"runs/{args.system}")
+    if note:
+        print(note)
     if args.all_variants:
         from ..quotients import FULL_REDUCTION
 
@@ -408,7 +593,6 @@ def _cmd_train(args) -> int:
                                                       "seeds": seeds, "variants": table}, indent=2) + "\n")
         print(f"Fig. 1 panel: {fig}")
         return 0
-    variant = get_variant(args.system, args.variant).name
     s = train_one(args.system, variant, seeds, steps, out, c, args.checkpoint_every, stop_after=args.stop_after,
                   progress=not args.quiet, check_envs=args.check_envs, overwrite=args.overwrite)
     _report(s)
@@ -438,11 +622,12 @@ def _identity(system, variant, seeds, steps, c) -> dict:
 
 def _interrupted_run(out: Path, system, variant, seeds, steps, c) -> dict | None:
     """checkpoint.json of an unfinished run with exactly these settings (to resume), else None."""
-    if (out / "run.json").is_file():
+    if (out / "run.json").is_file() or not (out / "checkpoint.json").is_file():
         return None
     try:
-        meta = json.loads((out / "checkpoint.json").read_text())
-    except (OSError, json.JSONDecodeError):
+        meta = resume_meta(out)
+    except cfg.ConfigError as exc:
+        print(f"{system}/{variant}: not resuming the checkpoint in {out}: {exc}", file=sys.stderr)
         return None
     ok = all(meta.get(k) == v for k, v in _identity(system, variant, seeds, steps, c).items())
     return meta if ok and (out / "checkpoint.npz").is_file() else None
@@ -470,15 +655,23 @@ def _report(s: dict) -> None:
 def register(sub) -> None:
     p = sub.add_parser("train", help="train PPO policies on a tracking MDP (one variant or all of a system)")
     p.add_argument("--system", help="particle | astrobee | quadrotor")
-    p.add_argument("--variant", help="default: the system's full reduction")
+    p.add_argument("--variant", help="default: the system's full reduction (not with --all-variants)")
     p.add_argument("--all-variants", action="store_true", help="every variant, same config and seeds; draws Fig. 1")
-    p.add_argument("--seeds", type=int, default=1, help="number of seeds trained together (vmapped)")
-    p.add_argument("--first-seed", type=int, default=0)
-    p.add_argument("--steps", type=int, help="env steps per seed (default: the config's total_steps)")
+    p.add_argument("--seeds", type=int, metavar="N", help="number of seeds trained together (vmapped), >= 1 (default 1)")
+    p.add_argument("--first-seed", type=int, metavar="K", help="first seed, >= 0 (default 0): seeds k .. k + N - 1")
+    p.add_argument("--steps", type=int, metavar="N",
+                   help="env steps per seed, >= 1 (default: the config's total_steps); the budget is rounded to whole "
+                        "updates of num_envs x num_steps env steps: down, but up to one update at least (a note says "
+                        "so when it changes)")
     p.add_argument("--out", help="output directory (default runs/<system>)")
     p.add_argument("--config", help="PPO config YAML (default: the shipped configs/<system>.yaml)")
-    p.add_argument("--resume", help="continue the interrupted run in this directory")
-    p.add_argument("--checkpoint-every", type=int, help="updates between checkpoints (default: 1/20 of the run)")
+    p.add_argument("--resume", metavar="DIR",
+                   help="continue the interrupted run in DIR with its recorded settings (the same result as an "
+                        "uninterrupted run); --system, --variant, --seeds, --first-seed, --steps, --config, "
+                        "--checkpoint-every and --out may be given only with that run's own values (another value "
+                        "is an error), --all-variants, --overwrite and --skip-done not at all")
+    p.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help="updates between checkpoints, >= 1 (default: 1/20 of the run)")
     p.add_argument("--stop-after", type=int, help=argparse_suppress())
     p.add_argument("--overwrite", action="store_true",
                    help="replace a previous run found in the output directory (default: refuse)")
@@ -486,7 +679,7 @@ def register(sub) -> None:
                    help="with --all-variants: reuse a variant's finished run with identical settings, "
                         "resume its interrupted one")
     p.add_argument("--check-envs", type=int, default=128,
-                   help="envs of the deterministic check of the best policy after training (0: skip)")
+                   help="envs of the deterministic check of the best policy after training, >= 0 (0: skip)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_train)
 
