@@ -180,7 +180,12 @@ def wrench_command(system, torque, force):
 
 
 def rest_state(system, position, orientation):
-    """x at rest at a pose; with gravity the attitude is levelled to its heading (a holdable pose)."""
+    """x at rest at a pose; with gravity the attitude is levelled to its heading (a holdable pose).
+
+    The heading is the yaw of the body x axis, atan2(R10, R00) (ZYX Euler yaw, tf2's getYaw): what a ROS user
+    reads off a pose. (references.flat_yaw, the flat-output heading of Mellinger & Kumar, differs from it by
+    about roll x pitch; a hold is a level pose, so either would do, and this one matches the tools.)
+    """
     position = jnp.asarray(position, jnp.float32)
     if system.name == "particle":
         return PointMassState(r=position, v=jnp.zeros(3, jnp.float32))

@@ -460,3 +460,75 @@ def test_node_executables_dispatch_jax_synchronously():
             "assert jax.config.values['jax_cpu_enable_async_dispatch']; synchronous_dispatch(); "
             "assert not jax.config.values['jax_cpu_enable_async_dispatch']")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+# A robot's odometry clock is epoch time: ~1.7e9 s. The reference is sampled at stamp - start (float64), and the
+# command is the controller's on (x, x_d(tau), u_d(tau)) from the planned reference itself (not the tracker's copy).
+ROBOT_START = 1.7e9 + 0.25
+
+
+def test_tracking_samples_the_reference_at_stamp_minus_start(setup, fresh):
+    from eqtrack_ros import references
+    from eqtrack_ros.tracking import TrackingState
+
+    system, core, _ = setup
+    traj = runtime.planned_trajectory(system, seed=1, duration=8.0, start=ROBOT_START)
+    ref = references.index(references.lissajous_references(system, 1, seed=1, duration=8.0), 0)  # what it sampled
+    assert fresh.set_reference(traj)[0]
+    sample = jax.jit(ref.sample)
+    command = jax.jit(lambda s: system.clip(core.controller.command(s)))
+    span = np.asarray(system.u_upper) - np.asarray(system.u_lower)
+    rng = np.random.default_rng(3)
+    for k in (5, 40, 101, len(traj.times) - 2):
+        tau = float(traj.times[k])
+        # off the reference (position, velocity), so the controller's feedback terms matter too
+        odom = odom_at(traj, k, ROBOT_START + tau, position=traj.positions[k] + rng.normal(0, 0.05, 3),
+                       linear=traj.linear[k] + rng.normal(0, 0.05, 3))
+        cmd, kind = fresh.on_odometry(odom, now=float(k))
+        assert kind is None and cmd.mode == "tracking", (k, cmd.mode)
+        x = runtime.odometry_state(system, odom.position, odom.orientation, odom.angular, odom.linear)
+        x_d, u_d = sample(jnp.float32(tau))
+        want = np.asarray(command(TrackingState(x=x, x_d=x_d, u_d=jnp.asarray(u_d, jnp.float32), t=jnp.int32(0))))
+        np.testing.assert_allclose(cmd.u, want, atol=2e-3 * float(span.max()), rtol=0, err_msg=f"k={k}")
+        assert cmd.stamp == ROBOT_START + tau  # the command answers this odometry
+
+
+def test_particle_odometry_velocity_is_body_frame(fresh):
+    """The particle's odometry twist is in the body (child) frame: a heading rotates it into the world."""
+    system = make_system("particle")
+    quarter = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])  # 90 deg about z
+    x = runtime.odometry_state(system, np.zeros(3), quarter, np.zeros(3), np.array([1.0, 0.0, 0.5]))
+    np.testing.assert_allclose(np.asarray(x.v), [0.0, 1.0, 0.5], atol=1e-6)
+    x0 = runtime.odometry_state(system, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3),
+                                np.array([0.0, 1.0, 0.5]))
+    np.testing.assert_allclose(np.asarray(x.v), np.asarray(x0.v), atol=1e-6)  # the same world velocity
+
+
+def test_holds_are_at_rest_at_the_right_point(setup, fresh):
+    """pre_start holds the reference's first point, hold_final its last, at rest; with gravity level at the
+    point's heading (the body x axis's yaw, runtime.rest_state) and u_d holds it (zero acceleration)."""
+    from eqtrack_ros import lie
+
+    system, _, _ = setup
+    traj = runtime.planned_trajectory(system, seed=1, duration=8.0, start=ROBOT_START)
+    assert fresh.set_reference(traj)[0]
+    for t, mode, k in ((ROBOT_START - 1.0, "pre_start", 0), (ROBOT_START + 20.0, "hold_final", -1)):
+        x_d, u_d, got = fresh.desired(t)
+        assert got == mode
+        np.testing.assert_allclose(np.asarray(system.position(x_d)), traj.positions[k], atol=1e-5)
+        np.testing.assert_allclose(np.asarray(system.world_velocity(x_d)), 0.0, atol=1e-7)
+        xdot = jnp.zeros(3 if system.name == "particle" else 6, jnp.float32)
+        np.testing.assert_allclose(np.asarray(u_d), np.asarray(system.clip(system.inverse_dynamics(x_d, xdot))),
+                                   atol=1e-6)
+        if system.name == "particle":
+            continue
+        np.testing.assert_allclose(np.asarray(x_d.w), 0.0, atol=1e-7)
+        R_point = np.asarray(lie.quat_to_rotation(jnp.asarray(traj.orientations[k], jnp.float32)))
+        R_hold = np.asarray(x_d.R)
+        if system.name == "quadrotor":
+            yaw = np.arctan2(R_point[1, 0], R_point[0, 0])
+            np.testing.assert_allclose(R_hold, np.asarray(lie.rotz(jnp.float32(yaw))), atol=1e-5)
+            # and it is level: the thrust axis is vertical, so the rotors' thrusts cancel gravity alone
+            np.testing.assert_allclose(R_hold[:, 2], [0.0, 0.0, 1.0], atol=1e-6)
+        else:  # Astrobee holds the point's full attitude (no gravity to level against)
+            np.testing.assert_allclose(R_hold, R_point, atol=1e-5)
