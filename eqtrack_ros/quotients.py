@@ -33,6 +33,7 @@ class Group:
     sample: Callable[[Any, Array], Any]  # (system, key) -> g
     act_state: Callable[[Any, Any, Any], Any]  # (system, g, s) -> Φ_g(s)
     act_action: Callable[[Any, Any, Array], Array]  # (system, g, u) -> Ψ_g(u)
+    dim: int  # dim G: the quotient keeps dim S - dim G directions of s (verify's information check)
 
 
 @dataclass(frozen=True)
@@ -69,6 +70,7 @@ TRIVIAL = Group(
     sample=lambda system, key: None,
     act_state=lambda system, g, s: s,
     act_action=lambda system, g, u: u,
+    dim=0,
 )
 
 
@@ -105,13 +107,14 @@ def _act_point_masses(system, g, s):
     )
 
 
-R3 = Group("R^3", _r3_sample, _act_point_masses, lambda system, g, u: u)
-TR3 = Group("TR^3", _tr3_sample, _act_point_masses, lambda system, g, u: u)
+R3 = Group("R^3", _r3_sample, _act_point_masses, lambda system, g, u: u, dim=3)
+TR3 = Group("TR^3", _tr3_sample, _act_point_masses, lambda system, g, u: u, dim=6)
 TR3xR3 = Group(
     "TR^3 x R^3",
     _tr3xr3_sample,
     _act_point_masses,
     lambda system, g, u: u + g["h"],
+    dim=9,
 )
 
 
@@ -136,8 +139,8 @@ def _se2xr_sample(system, key):
     return {"R": lie.rotz(theta), "t": jax.random.uniform(k2, (3,), minval=-10.0, maxval=10.0)}
 
 
-SE3 = Group("SE(3)", _se3_sample, _act_poses, lambda system, g, u: u)
-SE2xR = Group("SE(2) x R", _se2xr_sample, _act_poses, lambda system, g, u: u)
+SE3 = Group("SE(3)", _se3_sample, _act_poses, lambda system, g, u: u, dim=6)
+SE2xR = Group("SE(2) x R", _se2xr_sample, _act_poses, lambda system, g, u: u, dim=4)
 
 
 # --- lifts ----------------------------------------------------------------------------------

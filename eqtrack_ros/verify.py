@@ -6,27 +6,41 @@ of u_d+, report the largest residual of
   reward       |R(Φ_g s, Ψ_g u) - R(s, u)|
   transition   |p(τ(Φ_g s, Ψ_g u)) - p(τ(s, u))|
   lift         |h(s, lift(s, a)) - a|
+  termination  |T(Φ_g s) - T(s)| and |T(τ(Φ_g s, Ψ_g u)) - T(τ(s, u))| (T = the system's termination, 0/1)
+  information  |rank ∂p/∂s - (dim S - dim G)|: p(s) keeps exactly the orbit space's information
 Residuals are relative: divided by max(1, |reference value|), so float32 round-off on large
 coordinates does not read as a broken symmetry. Dynamics are evaluated without saturation:
 clipping at the actuator limits is the one place where a lifted reduction is only approximate
 (Ψ_g u can leave the box that u was in), so actions and group shifts are drawn well inside it.
+
+The information check: invariance alone is passed by an observation that drops information (a
+constant p(s) is invariant). p must instead be a local coordinate chart of the orbit space S/G, so
+the Jacobian of p(s) with respect to local coordinates of s (additive for vectors, R exp(hat δ) for
+3x3 rotation fields; the step counter is not part of s) has numerical rank dim S - dim G at every
+sampled state: lower means p drops information, higher that it is not invariant. dim G comes from the
+group's `dim` (quotients.Group).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
 
-from . import tracking
-from .quotients import Variant
+from . import lie, tracking
+from .quotients import Group, Variant
 from .systems import System
 
 #: float32 round-off level, after the relative scaling above. A broken reduction shows up at O(1).
 TOLERANCE = 1e-4
 
-CHECKS = ("invariance", "reward", "transition", "lift")
+CHECKS = ("invariance", "reward", "transition", "lift", "termination", "information")
+
+#: A singular value of ∂p/∂s below this fraction of the largest counts as zero (float32 noise is ~1e-7,
+#: the directions p does see are O(0.1-1)).
+RANK_RTOL = 1e-4
 
 
 @dataclass(frozen=True)
@@ -37,12 +51,21 @@ class Report:
     samples: int
     residuals: dict[str, float]
     tolerance: float = TOLERANCE
+    #: information check: dim S, dim G, and the rank of ∂p/∂s seen (min, max)
+    state_dim: int | None = None
+    group_dim: int | None = None
+    rank: tuple[int, int] | None = None
 
     @property
     def passed(self) -> bool:
         return all(v <= self.tolerance for v in self.residuals.values())
 
     def as_dict(self) -> dict:
+        info = None
+        if self.rank is not None:
+            info = {"state_dim": self.state_dim, "group_dim": self.group_dim,
+                    "expected_rank": self.state_dim - self.group_dim, "rank_min": self.rank[0],
+                    "rank_max": self.rank[1]}
         return {
             "system": self.system,
             "variant": self.variant,
@@ -50,8 +73,55 @@ class Report:
             "samples": self.samples,
             "tolerance": self.tolerance,
             "residuals": self.residuals,
+            "information": info,
             "passed": self.passed,
         }
+
+
+def _fields(x):
+    return [(f.name, getattr(x, f.name)) for f in dataclasses.fields(x)]
+
+
+def _is_rotation(v) -> bool:
+    return jnp.shape(v) == (3, 3)
+
+
+def state_dimension(s: tracking.TrackingState) -> int:
+    """dim S of the tracking state space (x, x_d, u_d): a 3x3 field is a rotation (3), a vector its size."""
+    n = s.u_d.size
+    for x in (s.x, s.x_d):
+        n += sum(3 if _is_rotation(v) else v.size for _, v in _fields(x))
+    return n
+
+
+def _retract(s: tracking.TrackingState, delta) -> tracking.TrackingState:
+    """The state at local coordinates delta around s (delta = 0 gives s)."""
+    i = 0
+
+    def take(n):
+        nonlocal i
+        out = delta[i : i + n]
+        i += n
+        return out
+
+    parts = []
+    for x in (s.x, s.x_d):
+        new = {}
+        for name, v in _fields(x):
+            if _is_rotation(v):
+                new[name] = v @ lie.so3_exp(take(3))
+            else:
+                new[name] = v + take(v.size).reshape(v.shape)
+        parts.append(dataclasses.replace(x, **new))
+    return tracking.TrackingState(x=parts[0], x_d=parts[1], u_d=s.u_d + take(s.u_d.size), t=s.t)
+
+
+def observation_rank(system: System, variant: Variant, s: tracking.TrackingState):
+    """Numerical rank of ∂p/∂s at s (local coordinates of s, see the module docstring)."""
+    n = state_dimension(s)
+    J = jax.jacfwd(lambda d: variant.observe(system, _retract(s, d)))(jnp.zeros((n,), jnp.float32))
+    sv = jnp.linalg.svd(J, compute_uv=False)
+    return jnp.sum(sv > RANK_RTOL * jnp.max(sv))
 
 
 def _rel(a, b):
@@ -84,20 +154,33 @@ def _one_sample(system: System, variant: Variant, key):
     transition = _rel(variant.observe(system, next_gs), variant.observe(system, next_s))
     a = jax.random.uniform(ka, (system.action_dim,), minval=-0.5, maxval=0.5)
     lift = _rel(variant.action_map(system, s, variant.lift(system, s, a)), a)
-    return jnp.stack([invariance, reward, transition, lift])
+
+    def term(z):
+        return system.terminated(z.x, z.x_d).astype(jnp.float32)
+
+    termination = jnp.maximum(jnp.abs(term(gs) - term(s)), jnp.abs(term(next_gs) - term(next_s)))
+    return jnp.stack([invariance, reward, transition, lift, termination]), observation_rank(system, variant, s)
 
 
 def verify_variant(system: System, variant: Variant, samples: int = 512, seed: int = 0) -> Report:
     """Check one variant on `samples` random (s, u, g) triples; returns the max residual per check."""
     keys = jax.random.split(jax.random.PRNGKey(seed), samples)
-    res = jax.jit(jax.vmap(lambda k: _one_sample(system, variant, k)))(keys)
+    res, rank = jax.jit(jax.vmap(lambda k: _one_sample(system, variant, k)))(keys)
     worst = jnp.max(res, axis=0)
+    residuals = {name: float(v) for name, v in zip(CHECKS, worst)}
+    n = state_dimension(tracking.initial_state(system, jax.random.PRNGKey(0)))
+    k = variant.group.dim
+    lo, hi = int(jnp.min(rank)), int(jnp.max(rank))
+    residuals["information"] = float(max(abs(lo - (n - k)), abs(hi - (n - k))))
     return Report(
         system=system.name,
         variant=variant.name,
         group=variant.group.name,
         samples=samples,
-        residuals={name: float(v) for name, v in zip(CHECKS, worst)},
+        residuals=residuals,
+        state_dim=n,
+        group_dim=k,
+        rank=(lo, hi),
     )
 
 
@@ -105,7 +188,8 @@ def format_table(reports: list[Report]) -> str:
     header = f"{'system':<10} {'variant':<9} {'group':<11} " + " ".join(f"{c:>11}" for c in CHECKS) + "  result"
     lines = [header, "-" * len(header)]
     for r in reports:
-        vals = " ".join(f"{r.residuals[c]:11.2e}" for c in CHECKS)
+        vals = " ".join(f"{r.residuals[c]:11.2e}" if c in r.residuals else f"{'n/a':>11}" for c in CHECKS)
         lines.append(f"{r.system:<10} {r.variant:<9} {r.group:<11} {vals}  {'PASS' if r.passed else 'FAIL'}")
-    lines.append(f"tolerance: {TOLERANCE:.0e} (relative, float32); actions drawn inside the actuator limits")
+    lines.append(f"tolerance: {TOLERANCE:.0e} (relative, float32); actions drawn inside the actuator limits; "
+                 "information = |rank dp/ds - (dim S - dim G)|")
     return "\n".join(lines)

@@ -45,6 +45,72 @@ def test_gae_matches_hand_computation():
     np.testing.assert_allclose(np.asarray(adv2[:, 1]), np.asarray(adv), rtol=1e-6)
 
 
+class TwoEpisodes:
+    """Deterministic episodes of 2 steps, o = (t, e) with e = episode parity; reward 1 + t whatever the action.
+    Even episodes end by the time limit (truncated), odd ones terminate; obs_final = (2, e) is the state the
+    episode ended in, the returned observation the next episode's (0, 1 - e)."""
+
+    obs_size = 2
+    action_size = 1
+
+    def reset(self, key):
+        return jnp.zeros(2), (jnp.int32(0), jnp.int32(0))
+
+    def step(self, key, state, action):
+        t, e = state
+        r = 1.0 + t.astype(jnp.float32)
+        t_next = t + 1
+        done = t_next >= 2
+        final = jnp.stack([t_next, e]).astype(jnp.float32)
+        t_out, e_out = jnp.where(done, 0, t_next), jnp.where(done, 1 - e, e)
+        info = {"terminated": done & (e == 1), "truncated": done & (e == 0), "obs_final": final}
+        return jnp.stack([t_out, e_out]).astype(jnp.float32), (t_out, e_out), r, done, info
+
+
+def _gae_inputs_of_one_update(monkeypatch, **kw):
+    """One PPO update on TwoEpisodes with a linear critic V(o) = w.o + b set by hand; returns V and what
+    the update passed to (and got from) the project's ppo.gae."""
+    c = tiny_config(num_envs=1, num_steps=4, update_epochs=1, num_minibatches=1, actor_hidden=(), critic_hidden=(),
+                    normalize_observations=False, reward_scale=1.0, gamma=0.9, gae_lambda=0.8, **kw)
+    seen = {}
+    real = ppo.gae
+
+    def spy(r, v, nv, d, gamma, lam):
+        adv, target = real(r, v, nv, d, gamma, lam)
+        seen.update(r=np.asarray(r)[:, 0], v=np.asarray(v)[:, 0], nv=np.asarray(nv)[:, 0], d=np.asarray(d)[:, 0],
+                    adv=np.asarray(adv)[:, 0], target=np.asarray(target)[:, 0])
+        return adv, target
+
+    monkeypatch.setattr(ppo, "gae", spy)
+    trainer = ppo.make_trainer(c, TwoEpisodes(), total_steps=4)
+    rs = trainer.init(jax.random.PRNGKey(0))
+    w, b = jnp.array([[0.5], [2.0]]), jnp.array([0.1])
+    rs = rs._replace(params={**rs.params, "critic": [(w, b)]})
+    trainer.update(rs)  # eagerly: the spy sees concrete arrays
+    V = lambda o: 0.5 * o[0] + 2.0 * o[1] + 0.1  # noqa: E731
+    return V, seen
+
+
+def test_truncation_bootstraps_from_obs_final_and_termination_does_not(monkeypatch):
+    """The rollout: t=0 (0,0) r=1; t=1 (1,0) r=2, truncated with obs_final (2,0); t=2 (0,1) r=1; t=3 (1,1) r=2,
+    terminated (obs_final (2,1) must not be used). gamma 0.9, lambda 0.8, V(o) = 0.5 o_0 + 2 o_1 + 0.1."""
+    V, seen = _gae_inputs_of_one_update(monkeypatch)
+    v = [V((0, 0)), V((1, 0)), V((0, 1)), V((1, 1))]  # 0.1, 0.6, 2.1, 2.6
+    np.testing.assert_allclose(seen["v"], v, rtol=1e-6)
+    np.testing.assert_allclose(seen["d"], [0, 1, 0, 1])
+    # the truncated step's reward carries gamma V(obs_final) = 0.9 * V(2, 0) = 0.9 * 1.1; the terminated one nothing
+    np.testing.assert_allclose(seen["r"], [1.0, 2.0 + 0.9 * 1.1, 1.0, 2.0], rtol=1e-6)
+    # by hand: t=3: 2 - 2.6 = -0.6 (terminal);  t=2: 1 + .9*2.6 - 2.1 + .72*(-0.6) = 0.808
+    #          t=1: 2 + .9*1.1 - 0.6 = 2.39 (bootstrapped from obs_final, not from the reset obs (0, 1));
+    #          t=0: 1 + .9*0.6 - 0.1 + .72*2.39 = 3.1608
+    np.testing.assert_allclose(seen["adv"], [3.1608, 2.39, 0.808, -0.6], rtol=1e-5)
+    np.testing.assert_allclose(seen["target"], [3.2608, 2.99, 2.908, 2.0], rtol=1e-5)
+    # with bootstrap_truncation off the time limit is treated as terminal: t=1 gives 2 - 0.6 = 1.4
+    _, seen = _gae_inputs_of_one_update(monkeypatch, bootstrap_truncation=False)
+    np.testing.assert_allclose(seen["r"], [1.0, 2.0, 1.0, 2.0], rtol=1e-6)
+    np.testing.assert_allclose(seen["adv"], [1.0 + 0.54 - 0.1 + 0.72 * 1.4, 1.4, 0.808, -0.6], rtol=1e-5)
+
+
 def test_obs_norm_matches_numpy():
     rng = np.random.default_rng(0)
     a, b = rng.normal(2.0, 3.0, size=(100, 4)), rng.normal(-1.0, 0.5, size=(60, 4))
