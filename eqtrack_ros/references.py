@@ -47,12 +47,16 @@ header naming the columns (any order); every later line is one sample:
     vx, vy, vz   velocity, world frame [m/s]                                          (optional)
     ax, ay, az   acceleration, world frame [m/s^2] (only together with vx, vy, vz)    (optional)
 
-The particle takes no attitude columns. Without velocities the position is fitted by a quintic smoothing
-spline (scipy splrep, k = 5, s = smoothing * n with `smoothing` in m^2 per sample, default 1e-10, i.e.
-(10 um)^2: effectively interpolating a planned trajectory) whose derivatives up to snap are continuous; with
-velocities (and accelerations) a piecewise Hermite polynomial of degree 9 matches position, velocity (and
-acceleration) exactly at the samples, its other derivatives up to snap taken from that spline fitted to the
-highest given derivative, so it is C^4 as well (the quadrotor's flatness map needs snap).
+The particle takes no attitude columns. The position is fitted by a quintic smoothing spline (scipy splrep,
+k = 5, s = smoothing * n with `smoothing` in m^2 per sample, default 1e-10, i.e. (10 um)^2: effectively
+interpolating a planned trajectory) whose derivatives up to snap are continuous (the quadrotor's flatness
+map needs snap). Given velocities (and accelerations) are checked against that fit's derivatives at every
+sample: a column that disagrees by more than VELOCITY_TOLERANCE / ACCELERATION_TOLERANCE (absolute + relative
+to the column's largest value) raises `ReferenceFileError` at the worst line (wrong units, a body-frame
+velocity, a shifted column). They are not interpolated themselves: a polynomial of degree 9 that matched
+position, velocity and acceleration exactly at every sample turned their ~1e-8 rounding into jerk and snap
+errors of the size of the signal between samples (quadrotor rotor u_d off by 4-11x its own variation on a
+dense grid, against 0.1 % from the position spline; test_references.py::test_csv_round_trip).
 Attitude columns are always fitted by the quintic spline (quaternions sign-aligned first, renormalised
 when evaluated; yaw unwrapped). A malformed file raises `ReferenceFileError` naming the line and column;
 an infeasible one (u_d outside the actuator limits) raises `InfeasibleReferenceError` saying at which time
@@ -555,24 +559,10 @@ def _spline(t, y, smoothing):
     return PiecewisePolynomial(jnp.asarray(pp.x, jnp.float32), jnp.asarray(pp.c, jnp.float32))
 
 
-def _hermite(t, derivs):
-    """Piecewise Hermite polynomial through values and derivatives (list of arrays (n,))."""
-    from scipy.interpolate import BPoly, PPoly
-
-    yi = np.stack(derivs, axis=1)  # (n, orders)
-    pp = PPoly.from_bernstein_basis(BPoly.from_derivatives(t, yi))
-    return PiecewisePolynomial(jnp.asarray(pp.x, jnp.float32), jnp.asarray(pp.c, jnp.float32))
-
-
-def _derivatives_to_snap(t, given, smoothing):
-    """[r, v(, a)] given at the samples -> [r, v, a, jerk, snap]: the missing ones are the derivatives of a
-    quintic smoothing spline through the highest given derivative. A Hermite polynomial through all five
-    (degree 9) matches the file's values exactly and is C^4, so the quadrotor's flatness map (which needs
-    up to snap) gets a continuous attitude, body rate and angular acceleration."""
-    from scipy.interpolate import splev, splrep
-
-    tck = splrep(t, given[-1], k=5, s=smoothing * len(t))
-    return list(given) + [splev(t, tck, der=d) for d in range(1, 6 - len(given))]
+# CSV velocity / acceleration columns vs the position fit's derivatives: (absolute, relative to the column's
+# largest |value|). Generous: a consistent planned trajectory is within ~1e-4 of its fit (test_references).
+VELOCITY_TOLERANCE = (0.01, 0.01)  # m/s, fraction
+ACCELERATION_TOLERANCE = (0.05, 0.05)  # m/s^2, fraction
 
 
 def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bool = True) -> Reference:
@@ -611,15 +601,23 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
         )
     t = t - t[0]
 
-    parts = []
-    for i, name in enumerate(_POS):
-        y = data[:, col[name]]
-        if has_v:
-            parts.append(_hermite(t, _derivatives_to_snap(t, [y, data[:, col[_VEL[i]]]]
-                                                          + ([data[:, col[_ACC[i]]]] if has_a else []), smoothing)))
-        else:
-            parts.append(_spline(t, y, smoothing))
+    parts = [_spline(t, data[:, col[name]], smoothing) for name in _POS]
     position = StackedCurve(tuple(parts))
+    for names, order, (atol, rtol) in ((_VEL, 1, VELOCITY_TOLERANCE), (_ACC, 2, ACCELERATION_TOLERANCE)):
+        if not (has_v if order == 1 else has_a):
+            continue
+        for i, name in enumerate(names):  # the given derivative against the position fit's, sample by sample
+            given = data[:, col[name]]
+            fitted = np.asarray(jax.vmap(lambda tt, c=parts[i]: c.derivatives(tt, order)[order])(
+                jnp.asarray(t, jnp.float32)), np.float64)
+            err = np.abs(fitted - given)
+            limit = atol + rtol * float(np.max(np.abs(given)))
+            if np.max(err) > limit:
+                k = int(np.argmax(err))
+                raise ReferenceFileError(
+                    f"{path}:{lines[k]}:{col[name] + 1} ({name}): {given[k]:.6g} disagrees with the positions, whose "
+                    f"fit gives {fitted[k]:.6g} there (off by {err[k]:.3g}, tolerance {limit:.3g}: "
+                    f"{atol:g} + {rtol:g} x the column's largest value); check its units and frame (world)")
     duration = float(t[-1])
 
     if system.name == "particle":

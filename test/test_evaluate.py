@@ -19,6 +19,15 @@ from eqtrack_ros.systems import PointMassState, RigidBodyState, make_system
 from eqtrack_ros.tracking import TrackingState
 
 
+def _rot(axis, angle):
+    """Rotation matrix about a coordinate axis, built in numpy (independent of lie.py)."""
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    m = np.eye(3)
+    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+    return m
+
+
 def test_squared_errors_by_hand():
     p = make_system("particle")
     e = sample_squared_errors(p, PointMassState(jnp.array([0.03, 0.04, 0.0]), jnp.array([0.0, 0.0, 0.1])),
@@ -34,6 +43,36 @@ def test_squared_errors_by_hand():
     np.testing.assert_allclose(e["velocity_cm_s"], 100.0, rtol=1e-5)  # |R v| = 0.1 m/s in any frame
     np.testing.assert_allclose(e["rotation_rad"], 0.09, rtol=1e-4)
     np.testing.assert_allclose(e["angular_velocity_rad_s"], 0.04, rtol=1e-5)
+
+
+def test_squared_errors_on_a_moving_rotated_reference():
+    """metrics.py's definitions where the frames matter: a moving, rotated and tilted reference and a state
+    with another attitude. Velocity error in the world frame |R v - R_d v_d|, rotation angle |log(R^T R_d)|,
+    angular-velocity error body minus body |w - w_d|; each alternative (body-frame velocity, world-frame rates)
+    differs from the documented value by far more than the tolerance, so a frame mix-up fails."""
+    R = _rot(2, 0.2) @ _rot(1, -0.3)
+    R_d = _rot(2, 1.5) @ _rot(0, 0.4)  # yaw 1.5 rad and a 0.4 rad tilt
+    r, r_d = np.array([0.5, -0.2, 1.0]), np.array([0.45, -0.1, 1.05])
+    v, v_d = np.array([0.1, -0.05, 0.02]), np.array([0.2, 0.1, -0.05])  # body frames
+    w, w_d = np.array([0.05, 0.1, -0.2]), np.array([0.3, -0.1, 0.15])
+    f32 = lambda a: jnp.asarray(a, jnp.float32)  # noqa: E731
+    x = RigidBodyState(R=f32(R), r=f32(r), w=f32(w), v=f32(v))
+    x_d = RigidBodyState(R=f32(R_d), r=f32(r_d), w=f32(w_d), v=f32(v_d))
+    want = {
+        "position_cm": 1e4 * np.sum((r - r_d) ** 2),
+        "velocity_cm_s": 1e4 * np.sum((R @ v - R_d @ v_d) ** 2),
+        "rotation_rad": np.arccos((np.trace(R.T @ R_d) - 1.0) / 2.0) ** 2,
+        "angular_velocity_rad_s": np.sum((w - w_d) ** 2),
+    }
+    # the alternatives a frame bug would give are far from the documented values (the test can tell them apart)
+    assert abs(1e4 * np.sum((v - v_d) ** 2) - want["velocity_cm_s"]) > 0.5 * want["velocity_cm_s"]
+    assert abs(np.sum((R @ w - R_d @ w_d) ** 2) - want["angular_velocity_rad_s"]) > 0.2 * want["angular_velocity_rad_s"]
+    assert abs(np.arccos((np.trace(R @ R_d) - 1.0) / 2.0) ** 2 - want["rotation_rad"]) > 0.2 * want["rotation_rad"]
+    for name in ("astrobee", "quadrotor"):  # both rigid bodies share the definitions
+        e = sample_squared_errors(make_system(name), x, x_d)
+        assert set(e) == set(want)
+        for k, value in want.items():
+            np.testing.assert_allclose(e[k], value, rtol=1e-4, err_msg=f"{name}: {k}")
 
 
 def test_table_one_aggregation_by_hand():
@@ -217,6 +256,55 @@ def test_diverged_rollouts_give_strict_json_with_nulls(tmp_path):
         short = evaluate.evaluate_controller(make_controller(s, "pd"), n=2, duration=2.0, seed=0).summary()
     assert short["diverged"] == 0 and short["rms"]["position_cm"]["mean"] > 0
     assert short["rms_settled"]["position_cm"] == {"mean": None, "std": None}
+
+
+def _force_controller(system, force, name="force"):
+    from eqtrack_ros.control import Controller
+
+    return Controller(name=name, system=system, command=lambda s: jnp.asarray(force, jnp.float32))
+
+
+def test_diverged_counts_finite_errors_beyond_the_termination_bound():
+    """README: a rollout is diverged when its position error ever LEAVES the termination bound (not only when it
+    becomes non-finite). Particle (1 kg, bound 10 m), reference at rest: a bang-bang push out and back with finite
+    forces reaches 0.5 T^2 * 2 = T^2 m from the start and ends where it began; T = 4 s peaks at 16 m (diverged,
+    though the final error is back near the initial offset), T = 3 s peaks at 9 m (not diverged)."""
+    s = make_system("particle")
+    bound = s.profile.termination.max_position_error
+    assert bound == 10.0
+    z = jnp.zeros(3)
+    refs = rf.stack([rf.Reference(s, rf.LissajousCurve(z, z + 0.1, z, z))] * 2)  # A = 0: at rest
+    x0 = PointMassState(r=jnp.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0]]), v=jnp.zeros((2, 3)))
+
+    def out_and_back(T):
+        k = int(round(T / s.dt))
+
+        def command(_p, st):
+            sign = jnp.where(st.t < k, 1.0, jnp.where(st.t < 3 * k, -1.0, 1.0))
+            return jnp.array([1.0, 0.0, 0.0]) * sign
+
+        return command, 4 * k
+
+    for T, peak, diverged in ((4.0, 16.0, 2), (3.0, 9.0, 0)):
+        command, steps = out_and_back(T)
+        sq, max_err = evaluate.rollout(s, command, None, refs, x0, steps)
+        np.testing.assert_allclose(max_err[0], [peak, np.hypot(peak, 0.5)], rtol=1e-3)  # finite, as computed
+        final = np.sqrt(sq["position_cm"][0, :, -1]) / 100.0
+        assert np.all(final < 1.0), final  # back at the start: only the peak left the bound
+        ev = evaluate.Evaluation(s, "bang-bang", ["-"], np.arange(steps) * s.dt, sq, max_err)
+        out = ev.summary()
+        assert out["diverged"] == diverged, (T, out["diverged"])
+        assert all(evaluate.finite(v["mean"]) for v in out["rms"].values())  # finite errors, still diverged
+    # end to end: a constant 1 N push drifts ~50 m in 10 s, far past the bound (the Lissajous references stay
+    # within 10 sqrt(3) m of their start), with finite errors; the PD baseline on the same protocol does not
+    from eqtrack_ros.controllers import make_controller
+
+    drift = evaluate.evaluate_controller(_force_controller(s, [1.0, 0.0, 0.0]), n=2, duration=10.0, seed=0)
+    assert np.all(np.isfinite(drift.max_position_error_m)) and np.all(drift.max_position_error_m > bound)
+    out = drift.summary()
+    assert out["diverged"] == 2 and evaluate.finite(out["rms"]["position_cm"]["mean"])
+    pd = evaluate.evaluate_controller(make_controller(s, "pd"), n=2, duration=10.0, seed=0).summary()
+    assert pd["diverged"] == 0
 
 
 def test_cli_prints_diverged_and_short_runs(tmp_path, capsys, monkeypatch):

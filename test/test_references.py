@@ -296,7 +296,16 @@ def test_infeasible_csv_says_where_and_by_how_much(tmp_path):
 
 @pytest.mark.parametrize("name", ["particle", "astrobee", "quadrotor"])
 def test_csv_round_trip(tmp_path, refs, name):
-    """save -> load reproduces the reference: with world v, a given (Hermite) and without (quintic spline)."""
+    """save -> load reproduces the reference: with world v, a given (checked against the position spline) and
+    without (the same quintic spline).
+
+    u_d and body rates are compared per channel against that channel's own signal scale: the largest
+    |u_d - action centre| (hover for the quadrotor) and the largest |w_d| over the saved 20 s. A shared bound
+    (2 % of the largest limit: 0.02 N) was looser than Astrobee's whole torque signal (~0.003 N m). Measured
+    at t = 3.02 and 11.51 s (particle, Astrobee): |du| <= 1.5 % and |dw| <= 0.14 % of the channel's scale;
+    bounds 5 % and 0.5 % (>= 3.4x margin). The quadrotor (u_d needs snap) failed them by up to ~100 % while the
+    loader interpolated r, v, a exactly with a degree-9 Hermite; with the position spline it is within 0.1 % /
+    0.3 % on a dense grid."""
     s = make_system(name)
     ref = refs[name]
     times = np.arange(0.0, 20.0, 0.05)
@@ -304,13 +313,29 @@ def test_csv_round_trip(tmp_path, refs, name):
     rf.save_reference_csv(ref, p, times)
     back = rf.load_reference_csv(s, p)
     assert abs(float(back.duration) - times[-1]) < 1e-6
+    xs, us = jax.vmap(SAMPLE, in_axes=(None, 0))(ref, jnp.asarray(times, jnp.float32))
+    u_scale = np.abs(np.asarray(us) - np.asarray(s.action_center)).max(axis=0)
+    w_scale = None if name == "particle" else np.abs(np.asarray(xs.w)).max(axis=0)
     for t in (3.02, 11.51):
         x0, u0 = SAMPLE(ref, t)
         x1, u1 = SAMPLE(back, t)
         np.testing.assert_allclose(x1.r, x0.r, atol=1e-4)
-        np.testing.assert_allclose(u1, u0, atol=0.02 * float(jnp.max(s.u_upper)))
+        du = np.abs(np.asarray(u1, np.float64) - np.asarray(u0, np.float64))
+        assert np.all(du <= 0.02 * float(jnp.max(s.u_upper))), (t, du)  # the old shared bound, for every system
         if name != "particle":
             assert float(lie.so3_angle(x1.R.T @ x0.R)) < 1e-3
+            dw = np.abs(np.asarray(x1.w, np.float64) - np.asarray(x0.w, np.float64))
+        assert np.all(du <= 0.05 * u_scale), (t, du / u_scale)
+        if name != "particle":
+            assert np.all(dw <= 5e-3 * w_scale), (t, dw / w_scale)
+    # and between the samples, on a dense grid (where the old degree-9 Hermite was 4-11x off for the quadrotor)
+    dense = jnp.asarray(np.arange(1.0, 19.0, 0.013), jnp.float32)
+    (xa, ua), (xb, ub) = (jax.vmap(SAMPLE, in_axes=(None, 0))(r, dense) for r in (ref, back))
+    du = np.abs(np.asarray(ub, np.float64) - np.asarray(ua, np.float64)).max(axis=0)
+    assert np.all(du <= 0.05 * u_scale), du / u_scale
+    if name != "particle":
+        dw = np.abs(np.asarray(xb.w, np.float64) - np.asarray(xa.w, np.float64)).max(axis=0)
+        assert np.all(dw <= 5e-3 * w_scale), dw / w_scale
     # positions (and attitude) only: derivatives from the smoothing spline
     text = p.read_text().splitlines()
     header = text[1].split(",")
@@ -403,9 +428,9 @@ def test_particle_points_with_a_heading_are_read_in_world():
 
 @pytest.mark.parametrize("columns", ["v", "va"])
 def test_sparse_quadrotor_csv_with_velocities_is_smooth_across_samples(tmp_path, refs, columns):
-    """A planner's 1 s samples with velocities (and accelerations): the Hermite fit is C^4, so the flatness
-    map's ω_d and the rotor thrusts u_d are continuous across a sample (the former cubic Hermite through
-    r, v made the acceleration jump there: u_d jumped — the "v" case fails with it)."""
+    """A planner's 1 s samples with velocities (and accelerations): the position spline is C^4, so the flatness
+    map's ω_d and the rotor thrusts u_d are continuous across a sample (a former cubic Hermite through
+    r, v made the acceleration jump there: u_d jumped), and the given columns agree with it (checked on load)."""
     s = make_system("quadrotor")
     full = tmp_path / "full.csv"
     rf.save_reference_csv(refs["quadrotor"], full, np.arange(0.0, 12.0, 1.0))
@@ -421,7 +446,8 @@ def test_sparse_quadrotor_csv_with_velocities_is_smooth_across_samples(tmp_path,
         np.testing.assert_allclose(ub, ua, atol=2e-3)  # rotor thrusts [N]
     x0, _ = SAMPLE(refs["quadrotor"], 5.0)
     x1, _ = SAMPLE(back, 5.0)
-    np.testing.assert_allclose(x1.r, x0.r, atol=1e-6 + 1e-6 * np.abs(x0.r).max())  # a sample: exact
+    # a sample: within the smoothing spline's (10 um)^2-per-sample residual (measured 1.2e-5 m here)
+    np.testing.assert_allclose(x1.r, x0.r, atol=5e-5)
 
 
 def test_flat_yaw_inverts_the_flat_heading_on_a_tilted_body():
@@ -465,3 +491,23 @@ def test_non_increasing_csv_times_print_plain_numbers(tmp_path):
     with pytest.raises(rf.ReferenceFileError) as exc:
         rf.load_reference_csv(make_system("particle"), p)
     assert str(exc.value).endswith(":8:1 (t): time 2 is not after the previous sample's 2.5"), str(exc.value)
+
+
+@pytest.mark.parametrize("column, factor", [("vx", 2.0), ("az", -1.0)])
+def test_csv_velocity_or_acceleration_inconsistent_with_positions_is_refused(tmp_path, refs, column, factor):
+    """A v/a column that disagrees with the positions (wrong units, sign, frame) is refused at its worst line."""
+    s = make_system("quadrotor")
+    p = tmp_path / "ok.csv"
+    rf.save_reference_csv(refs["quadrotor"], p, np.arange(0.0, 20.0, 0.05))
+    rf.load_reference_csv(s, p, check=False)  # consistent as written
+    lines = p.read_text().splitlines()
+    header = lines[1].split(",")
+    c = header.index(column)
+    rows = [line.split(",") for line in lines[2:]]
+    for r in rows:
+        r[c] = repr(float(r[c]) * factor + (0.2 if column == "vx" else 0.0))
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines[:2] + [",".join(r) for r in rows]) + "\n")
+    with pytest.raises(rf.ReferenceFileError, match=rf"bad.csv:\d+:{c + 1} \({column}\): .* disagrees with the "
+                                                     r"positions"):
+        rf.load_reference_csv(s, bad, check=False)
