@@ -536,6 +536,14 @@ class TrackerCore:
             self._hold_kind = (kind, id(self.trajectory))
         return self._hold
 
+    def excuse(self, seconds: float) -> None:
+        """Do not count `seconds` the caller spent unable to read odometry (adopting a reference compiled its
+        control step: 0.3-0.5 s for a new length bucket) as odometry staleness: the odometry that arrived
+        meanwhile is waiting in the queue, and a failsafe would answer none of it. The price: odometry that
+        really stopped meanwhile reaches the failsafe up to `seconds` later."""
+        if self._last_good_time is not None and seconds > 0:
+            self._last_good_time += seconds
+
     def tick(self, now: float, stamp: float | None = None, stamp_ns: int | None = None) -> Command | None:
         """Periodic check (control rate): the failsafe command while odometry is stale, else None.
 

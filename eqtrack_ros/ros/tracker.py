@@ -164,7 +164,11 @@ class TrackerNode(Node):
             self.get_logger().warning(f"rejected input: {kind}{detail} (warned once; counted in diagnostics)")
 
     def on_reference(self, msg):
+        started = self._now()
         ok, kind = self.core.set_reference(convert.reference_from_msg(msg))
+        # a new length bucket compiles the control step here, on the control thread (0.3-0.5 s): that time is
+        # the tracker's, not the odometry's (TrackerCore.excuse), so no false failsafe follows it
+        self.core.excuse(self._now() - started)
         self._warn(kind)
         if ok:
             self.get_logger().info(f"reference: {len(msg.points)} points, {self.core.trajectory.duration:.1f} s")
@@ -210,7 +214,7 @@ class TrackerNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(
             level=getattr(DiagnosticStatus, level),
-            name=f"{self.get_name()}: eqtrack tracker",
+            name=f"{self.get_fully_qualified_name()}: eqtrack tracker",  # /uav1/tracker: one per vehicle
             message=message,
             hardware_id=self.system.name,
             values=[KeyValue(key=k, value=str(v)) for k, v in status.items()])]
