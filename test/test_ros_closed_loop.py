@@ -147,6 +147,18 @@ def test_same_seed_same_commands(flights):
     assert [tuple(o.position) for o in a.odometry] == [tuple(o.position) for o in b.odometry]
 
 
+def test_lockstep_real_time_factor_throttles(tmp_path):
+    """Lockstep with --real-time-factor 2: still every odometry answered (deterministic stepping), and never
+    faster than 2x wall time (the sim holds each step until it is due; slower is fine on a loaded machine)."""
+    if shipped_policy("particle") is None:
+        pytest.skip("no shipped particle policy yet")
+    s, _ = closed_loop(tmp_path, "particle", "--duration", "3", "--real-time-factor", "2", "--bag",
+                       str(tmp_path / "bag"), env=ros_env())
+    assert s["lockstep"] is True and s["steps"] == 60 and s["lockstep_timeouts"] == 0
+    assert s["real_time_factor"] <= 2.0 * 1.02, s["real_time_factor"]  # unthrottled lockstep runs at ~25x
+    assert s["wall_s"] >= 3.0 / 2.0 * 0.98
+
+
 def test_realtime_flight_with_noise_and_disturbance(tmp_path):
     """Realtime mode (wall timer at 4x) with odometry noise and a constant + random force: paced by the
     sim's timer; every command on the wire is finite, within limits, and either answers an odometry
