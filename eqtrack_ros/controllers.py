@@ -43,6 +43,7 @@ from .control import Controller
 from .systems import System
 from .systems.rigid_body import E3
 
+
 @dataclass(frozen=True)
 class Gains:
     """Translational (omega_p, zeta_p) and rotational (omega_R, zeta_R) loop natural frequencies [rad/s]."""

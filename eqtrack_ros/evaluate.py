@@ -243,25 +243,28 @@ def make_references(system: System, n: int, seed: int, duration: float, referenc
     return refs, duration, {"reference": "lissajous", "reference_seed": seed}
 
 
-def check_protocol(system: System, n, duration, initial_scale=1.0) -> None:
-    """Raise ConfigError (a ValueError) for a protocol that cannot be rolled out: n < 1 references, a duration
-    that is not finite or shorter than one control period, an initial-offset scale that is not finite and >= 0."""
+PROTOCOL_NAMES = ("the number of references", "the duration", "the initial-offset scale")
+
+
+def check_protocol(dt: float, n, duration, initial_scale=1.0, names=PROTOCOL_NAMES) -> None:
+    """Raise ConfigError (a ValueError) for a protocol that cannot be rolled out at control period dt: n < 1
+    references, a duration that is not finite or shorter than one control period, an initial-offset scale
+    that is not finite and >= 0. `names` words the three in the message (the CLI passes its flags)."""
     from .config import ConfigError
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ConfigError(f"the number of references must be an integer >= 1, got {n!r}")
-    if not math.isfinite(duration) or duration < system.dt:
-        raise ConfigError(f"the duration must be finite and at least one control period ({system.dt:g} s), "
-                          f"got {duration:g} s")
+        raise ConfigError(f"{names[0]} must be an integer >= 1, got {n!r}")
+    if not math.isfinite(duration) or duration < dt:
+        raise ConfigError(f"{names[1]} must be finite and at least one control period ({dt:g} s), got {duration:g} s")
     if not math.isfinite(initial_scale) or initial_scale < 0:
-        raise ConfigError(f"the initial-offset scale must be finite and >= 0, got {initial_scale:g}")
+        raise ConfigError(f"{names[2]} must be finite and >= 0, got {initial_scale:g}")
 
 
 def run(system: System, name: str, command, params, seeds, n: int = 20, duration: float = 100.0, seed: int = 0,
         reference_file=None, initial_scale: float = 1.0) -> Evaluation:
     """Evaluate `command(params, s)` (params stacked over `seeds`, or None) on N references
     (check_protocol's errors first, before anything is computed)."""
-    check_protocol(system, n, duration, initial_scale)
+    check_protocol(system.dt, n, duration, initial_scale)
     refs, duration, info = make_references(system, n, seed, duration, reference_file)
     if duration < system.dt:
         from .config import ConfigError

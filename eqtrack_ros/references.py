@@ -601,15 +601,14 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
         )
     t = t - t[0]
 
-    parts = [_spline(t, data[:, col[name]], smoothing) for name in _POS]
-    position = StackedCurve(tuple(parts))
-    for names, order, (atol, rtol) in ((_VEL, 1, VELOCITY_TOLERANCE), (_ACC, 2, ACCELERATION_TOLERANCE)):
-        if not (has_v if order == 1 else has_a):
-            continue
-        for i, name in enumerate(names):  # the given derivative against the position fit's, sample by sample
+    position = StackedCurve(tuple(_spline(t, data[:, col[name]], smoothing) for name in _POS))
+    checks = [(1, _VEL, VELOCITY_TOLERANCE)] * has_v + [(2, _ACC, ACCELERATION_TOLERANCE)] * has_a
+    if checks:  # the given derivatives against the position fit's, sample by sample: (n, r/v/a, axis)
+        fit = np.asarray(jax.vmap(lambda tt: position.derivatives(tt, 2))(jnp.asarray(t, jnp.float32)), np.float64)
+    for order, names, (atol, rtol) in checks:
+        for i, name in enumerate(names):
             given = data[:, col[name]]
-            fitted = np.asarray(jax.vmap(lambda tt, c=parts[i]: c.derivatives(tt, order)[order])(
-                jnp.asarray(t, jnp.float32)), np.float64)
+            fitted = fit[:, order, i]
             err = np.abs(fitted - given)
             limit = atol + rtol * float(np.max(np.abs(given)))
             if np.max(err) > limit:

@@ -305,14 +305,14 @@ def build_report(out: Path, figures: Path, runs: Path | None = None, n: int = ST
 
     out, figures = Path(out), Path(figures)
     systems = list(systems or system_names())
-    check_output_file("report", out)
-    check_output_dir("figures", figures)
+    check_output_file("--out", out)
+    check_output_dir("--figures", figures)
     if runs is not None:
         runs = Path(runs)
         _check_runs(runs, systems, log)
     figures.mkdir(parents=True, exist_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
-    check_output_file("figures", figures / "report.json")
+    check_output_file("--figures", figures / "report.json")
     base = out.resolve().parent
     results, fig1 = {}, {}
     for s in systems:

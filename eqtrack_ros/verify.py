@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from . import lie, tracking
-from .quotients import Group, Variant
+from .quotients import Variant
 from .systems import System
 
 #: float32 round-off level, after the relative scaling above. A broken reduction shows up at O(1).
@@ -50,22 +50,19 @@ class Report:
     group: str
     samples: int
     residuals: dict[str, float]
-    tolerance: float = TOLERANCE
     #: information check: dim S, dim G, and the rank of ∂p/∂s seen (min, max)
-    state_dim: int | None = None
-    group_dim: int | None = None
-    rank: tuple[int, int] | None = None
+    state_dim: int
+    group_dim: int
+    rank: tuple[int, int]
+    tolerance: float = TOLERANCE
 
     @property
     def passed(self) -> bool:
         return all(v <= self.tolerance for v in self.residuals.values())
 
     def as_dict(self) -> dict:
-        info = None
-        if self.rank is not None:
-            info = {"state_dim": self.state_dim, "group_dim": self.group_dim,
-                    "expected_rank": self.state_dim - self.group_dim, "rank_min": self.rank[0],
-                    "rank_max": self.rank[1]}
+        info = {"state_dim": self.state_dim, "group_dim": self.group_dim,
+                "expected_rank": self.state_dim - self.group_dim, "rank_min": self.rank[0], "rank_max": self.rank[1]}
         return {
             "system": self.system,
             "variant": self.variant,
@@ -188,7 +185,7 @@ def format_table(reports: list[Report]) -> str:
     header = f"{'system':<10} {'variant':<9} {'group':<11} " + " ".join(f"{c:>11}" for c in CHECKS) + "  result"
     lines = [header, "-" * len(header)]
     for r in reports:
-        vals = " ".join(f"{r.residuals[c]:11.2e}" if c in r.residuals else f"{'n/a':>11}" for c in CHECKS)
+        vals = " ".join(f"{r.residuals[c]:11.2e}" for c in CHECKS)
         lines.append(f"{r.system:<10} {r.variant:<9} {r.group:<11} {vals}  {'PASS' if r.passed else 'FAIL'}")
     lines.append(f"tolerance: {TOLERANCE:.0e} (relative, float32); actions drawn inside the actuator limits; "
                  "information = |rank dp/ds - (dim S - dim G)|")

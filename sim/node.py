@@ -118,18 +118,12 @@ def check_parameters(p: dict):
     if not p["lockstep"] and not p["real_time_factor"] > 0:
         fail("real_time_factor", "must be > 0 without lockstep")
     if p["stats_file"]:  # written at exit: a path that cannot be written must stop the flight before it starts
-        target = Path(p["stats_file"])
-        if target.is_dir():
-            fail("stats_file", "is a directory (it names the JSON file to write)")
-        if not target.parent.is_dir():
-            fail("stats_file", f"is in a directory that does not exist ({target.parent})")
-        existed = target.exists()
-        try:  # opened for appending (nothing written), and removed again if it is new: a real write check
-            open(target, "a").close()
-            if not existed:
-                target.unlink()
-        except OSError as exc:
-            fail("stats_file", f"cannot be written ({exc.strerror})")
+        from eqtrack_ros.commands import check_output_file
+
+        try:
+            check_output_file("stats_file", p["stats_file"])
+        except ValueError as exc:
+            raise ValueError(f"parameter 'stats_file': {exc}") from None
 
 
 class SimNode(Node):
@@ -422,6 +416,7 @@ def main(args=None):
 
     def finish(nodes):
         if nodes[0].p["stats_file"]:
+            Path(nodes[0].p["stats_file"]).parent.mkdir(parents=True, exist_ok=True)
             with open(nodes[0].p["stats_file"], "w") as fh:
                 json.dump(nodes[0].stats(), fh, indent=2, allow_nan=False)  # valid JSON: null, never NaN
 

@@ -486,7 +486,7 @@ def test_protocol_checked_before_any_rollout():
     c = make_controller(make_system("particle"), "pd")
     for kw, words in (({"n": 0}, "references must be an integer >= 1, got 0"),
                       ({"n": -3}, "got -3"),
-                      ({"duration": 0.0}, "at least one control period (0.05 s), got 0 s"),
+                      ({"duration": 0.0}, "the duration must be finite and at least one control period (0.05 s), got 0 s"),
                       ({"duration": float("nan")}, "finite"),
                       ({"initial_scale": float("nan")}, "initial-offset scale must be finite and >= 0, got nan"),
                       ({"initial_scale": -0.5}, "got -0.5")):

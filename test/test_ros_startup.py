@@ -125,9 +125,12 @@ SIM_BAD_VALUES = {
     "min_subscribers": (-1, "parameter 'min_subscribers' must be >= 0"),
     "system": ("", "parameter 'system' is required"),
     # written at exit: checked at start-up (a directory, a missing directory, a place nothing can be written)
-    "stats_file": ("/tmp", "parameter 'stats_file' is a directory"),
-    "stats_file@missing_dir": ("/nonexistent-eqtrack/stats.json", "parameter 'stats_file' is in a directory that does not exist"),
-    "stats_file@unwritable": ("/proc/eqtrack-stats.json", "parameter 'stats_file' cannot be written"),
+    "stats_file": ("/tmp", "parameter 'stats_file': cannot write /tmp (stats_file): is a directory"),
+    "stats_file@under_a_file": ("/dev/null/stats.json",
+                                "parameter 'stats_file': cannot write /dev/null/stats.json (stats_file): "
+                                "/dev/null is not a directory"),
+    "stats_file@unwritable": ("/proc/eqtrack-stats.json",
+                              "parameter 'stats_file': cannot write /proc/eqtrack-stats.json (stats_file)"),
 }
 
 
@@ -160,7 +163,7 @@ SIM_CASES = {
     # a wrong type (rclpy's InvalidParameterTypeException) names the parameter and the type it must have
     "wrong_type": (["initial_offset:=[1,2,3]"], "parameter 'initial_offset' must be an array of doubles"),
     "int_for_double": (["lockstep_timeout:=1"], "parameter 'lockstep_timeout' must be a double"),
-    "stats_file": (["stats_file:=/proc/eqtrack-stats.json"], "parameter 'stats_file' cannot be written"),
+    "stats_file": (["stats_file:=/proc/eqtrack-stats.json"], "parameter 'stats_file': cannot write /proc/eqtrack-stats.json"),
     "params_file": (["--params-file", "/nonexistent-eqtrack.yaml"], "bad ROS arguments: Couldn't parse params file"),
 }
 
@@ -191,8 +194,9 @@ def test_bad_sim_parameters_exit_2_with_message():
 # the reference publisher: out-of-range values are errors, not silently the defaults
 REFERENCE_CASES = {
     "no_system": ([], "parameter 'system' is required"),
-    "duration": (["system:=particle", "duration:=-5.0"], "parameter 'duration' must be finite and >= 0"),
-    "sample_rate": (["system:=particle", "sample_rate:=-5.0"], "parameter 'sample_rate' must be finite and >= 0"),
+    "duration": (["system:=particle", "duration:=-5.0"], "duration must be finite and >= 0 (0 = the default), got -5.0"),
+    "sample_rate": (["system:=particle", "sample_rate:=-5.0"],
+                    "sample_rate must be finite and >= 0 (0 = the default), got -5.0"),
     "start_delay": (["system:=particle", "start_delay:=.nan"], "parameter 'start_delay' must be finite and >= 0"),
     "start_time": (["system:=particle", "start_time:=.inf"], "parameter 'start_time' must be finite"),
 }

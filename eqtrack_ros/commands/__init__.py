@@ -7,7 +7,6 @@ A module adds its subparser(s) with `set_defaults(func=handler)`; handlers impor
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import tempfile
 from pathlib import Path
@@ -23,24 +22,10 @@ def _config_error(message: str):
 
 
 def require_count(flag: str, value: int, minimum: int = 1) -> int:
-    """An integer option that counts something (trajectories, samples, steps): at least `minimum`."""
+    """An integer option that counts something (samples, steps, seeds): at least `minimum`."""
     if value < minimum:
-        raise _config_error(f"{flag} must be at least {minimum}, got {value}")
+        raise _config_error(f"{flag} must be >= {minimum}, got {value}")
     return value
-
-
-def require_number(flag: str, value: float, minimum: float | None = None, why: str = "") -> float:
-    """A float option that must be finite (and >= minimum when given); `why` explains the minimum."""
-    if not math.isfinite(value):
-        raise _config_error(f"{flag} must be a finite number, got {value}")
-    if minimum is not None and value < minimum:
-        raise _config_error(f"{flag} must be at least {minimum:g}{why}, got {value:g}")
-    return value
-
-
-def require_duration(flag: str, value: float, dt: float) -> float:
-    """A rollout duration: finite and at least one control period dt."""
-    return require_number(flag, value, dt, f" s (one control period of {dt:g} s)")
 
 
 def _nearest_existing(path: Path) -> Path:

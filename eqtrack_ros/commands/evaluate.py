@@ -27,9 +27,12 @@ def _print_summary(out: dict) -> None:
         print(f"  RMS {label}: {cells}")
 
 
+FLAGS = ("--trajectories", "--duration", "--initial-scale")  # evaluate.check_protocol's names for them
+
+
 def _cmd_evaluate(args) -> int:
     from .. import evaluate
-    from . import check_output_dir, check_output_file, require_count, require_duration, require_number, writing
+    from . import check_output_dir, check_output_file, writing
     from ..config import ConfigError
     from ..policy import default_policy_path
     from ..systems import make_system
@@ -41,9 +44,7 @@ def _cmd_evaluate(args) -> int:
         raise ConfigError("need --controller NAME or --variant V [--policy FILE | --seeds-dir DIR]")
     if args.policy and args.seeds_dir:
         raise ConfigError("give either --policy or --seeds-dir, not both")
-    require_count("--trajectories", args.trajectories)
-    require_duration("--duration", args.duration, system.dt)
-    require_number("--initial-scale", args.initial_scale, 0.0)
+    evaluate.check_protocol(system.dt, args.trajectories, args.duration, args.initial_scale, names=FLAGS)
     if args.json:
         check_output_file("--json", args.json)
     if args.plots:
@@ -80,16 +81,13 @@ def _cmd_evaluate(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .. import report
+    from .. import evaluate, report
     from ..systems import make_system, system_names
-    from . import check_output_dir, check_output_file, require_count, require_duration
 
-    # every check before the first evaluation (a standard-protocol report rewrites the policies' evaluation)
+    # before the first evaluation (a standard-protocol report rewrites the policies' evaluation); build_report
+    # checks the output paths itself
     systems = [make_system(s) for s in (args.system or system_names())]  # an unknown --system: error now
-    require_count("--trajectories", args.trajectories)
-    require_duration("--duration", args.duration, max(s.dt for s in systems))
-    check_output_file("--out", args.out)
-    check_output_dir("--figures", args.figures)
+    evaluate.check_protocol(max(s.dt for s in systems), args.trajectories, args.duration, names=FLAGS)
     text = report.build_report(
         out=Path(args.out),
         figures=Path(args.figures),

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import config as cfg
+from . import require_count
 
 CURVE_FIELDS = ("seed", "update", "env_steps", "episode_return", "episode_length", "episodes")
 
@@ -458,8 +459,8 @@ def _check_flags(args) -> None:
     for flag, value, low in (("--steps", args.steps, 1), ("--seeds", args.seeds, 1),
                              ("--first-seed", args.first_seed, 0), ("--checkpoint-every", args.checkpoint_every, 1),
                              ("--check-envs", args.check_envs, 0), ("--stop-after", args.stop_after, 1)):
-        if value is not None and value < low:
-            raise cfg.ConfigError(f"{flag} must be >= {low}, got {value}")
+        if value is not None:
+            require_count(flag, value, low)
     last = (args.first_seed or 0) + (args.seeds or 1) - 1
     if last > MAX_SEED:
         raise cfg.ConfigError(f"seeds up to {last} requested (--first-seed {args.first_seed or 0}, --seeds "

@@ -43,9 +43,9 @@ class ReferenceNode(Node):
 
         if not p["system"]:
             raise ValueError("parameter 'system' is required (particle, astrobee or quadrotor)")
-        for name in ("duration", "sample_rate", "start_delay"):
-            if not (math.isfinite(p[name]) and p[name] >= 0):
-                raise ValueError(f"parameter '{name}' must be finite and >= 0, got {p[name]}")
+        # duration and sample_rate: planned_trajectory checks them (ValueError naming them)
+        if not (math.isfinite(p["start_delay"]) and p["start_delay"] >= 0):
+            raise ValueError(f"parameter 'start_delay' must be finite and >= 0, got {p['start_delay']}")
         if not math.isfinite(p["start_time"]):
             raise ValueError(f"parameter 'start_time' must be finite, got {p['start_time']}")
         system = make_system(p["system"])
