@@ -76,6 +76,7 @@ the system's inverse dynamics at the interpolated state and twist rate.
 
 from __future__ import annotations
 
+import bisect
 import csv
 import math
 from dataclasses import dataclass
@@ -96,12 +97,19 @@ _quats_to_rotations = jax.jit(jax.vmap(lie.quat_to_rotation))
 _rotations_to_quats = jax.jit(jax.vmap(lie.rotation_to_quat))
 
 
-MIN_BUCKET = 16  # shortest padded reference length
+CHUNK = 256  # quaternions converted per call when building a SampledReference: one compile for any length
 
 
-def reference_bucket(n: int) -> int:
-    """The padded length of an n-point reference: the next power of two, at least MIN_BUCKET."""
-    return max(MIN_BUCKET, 1 << max(int(n) - 1, 0).bit_length())
+def quaternions_to_rotations(q) -> np.ndarray:
+    """(K, 4) x,y,z,w quaternions -> (K, 3, 3) rotations (float32), in fixed-size chunks of CHUNK so that a
+    reference of any length reuses the one compiled conversion (the tracker builds every reference it
+    receives on its control thread; a compile there would stall it)."""
+    q = np.asarray(q, np.float32).reshape(-1, 4)
+    K = q.shape[0]
+    padded = np.tile(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (-(-K // CHUNK) * CHUNK, 1))
+    padded[:K] = q
+    return np.concatenate([np.asarray(_quats_to_rotations(padded[i:i + CHUNK]))
+                           for i in range(0, padded.shape[0], CHUNK)])[:K]
 
 
 class ReferenceFileError(ConfigError):
@@ -444,7 +452,8 @@ class Feasibility:
 def check_feasibility(ref, duration: float | None = None, dt: float | None = None, actions=None,
                       chunk: int = 256) -> Feasibility:
     """Sample u_d(t) every dt (default: the control period) over [start, start + duration] and compare with
-    the limits; works for a Reference (start 0) and a SampledReference (start = its first time).
+    the limits; works for a Reference (start 0), a SampledReference and a PackedReference (start = its first
+    time; a PackedReference needs `actions`).
 
     actions: a compiled `times (chunk,) -> u_d (chunk, m)` to use instead of ref.action, called on fixed-size
     chunks of the grid (the tracker's: one compile per reference length bucket, not per reference)."""
@@ -634,8 +643,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
                     q[k] = -q[k]
         if system.name == "quadrotor":
             if has_q:
-                R = np.asarray(_quats_to_rotations(jnp.asarray(q, jnp.float32)))
-                yaw = flat_yaw(R)
+                yaw = flat_yaw(quaternions_to_rotations(q))
             else:
                 yaw = data[:, col["yaw"]] if has_yaw else np.zeros_like(t)
             yaw_curve = StackedCurve((_spline(t, np.unwrap(yaw), smoothing),))
@@ -691,6 +699,14 @@ def save_reference_csv(ref: Reference, path, times) -> None:
 # ------------------------------------------------------------------------------------------------
 
 
+def _float32(a):
+    """a as a float32 jax array. Host data goes through numpy and device_put: jnp.asarray compiles a
+    conversion (and jax 0.10 a staging copy) for every new shape, ~10 ms each on the tracker's thread."""
+    if isinstance(a, (np.ndarray, list, tuple, float, int)):
+        return jax.device_put(np.asarray(a, np.float32))
+    return jnp.asarray(a, jnp.float32)
+
+
 class SampledReference:
     """Points (t_k, R_k, r_k, omega_k, v_k, omega'_k, v'_k), body twists; conventions in the module docstring.
 
@@ -700,10 +716,8 @@ class SampledReference:
 
     def __init__(self, system: System, times, R, r, w, v, w_dot, v_dot):
         self.system = system
-        self.times = jnp.asarray(times, jnp.float32)
-        self.R, self.r = jnp.asarray(R, jnp.float32), jnp.asarray(r, jnp.float32)
-        self.w, self.v = jnp.asarray(w, jnp.float32), jnp.asarray(v, jnp.float32)
-        self.w_dot, self.v_dot = jnp.asarray(w_dot, jnp.float32), jnp.asarray(v_dot, jnp.float32)
+        self.times, self.R, self.r, self.w, self.v, self.w_dot, self.v_dot = (
+            _float32(a) for a in (times, R, r, w, v, w_dot, v_dot))
 
     def tree_flatten(self):
         return (self.times, self.R, self.r, self.w, self.v, self.w_dot, self.v_dot), _Static(self.system)
@@ -745,11 +759,7 @@ class SampledReference:
         if rotations is not None:
             R = np.asarray(rotations, dtype=np.float32).reshape(K, 3, 3)
         elif quaternions is not None:
-            # padded with identities to a power of two: one compile per length bucket, not per length (the
-            # tracker builds every reference it receives in its callback)
-            q = np.tile(np.array([0.0, 0.0, 0.0, 1.0], np.float32), (reference_bucket(K), 1))
-            q[:K] = np.asarray(quaternions, np.float32).reshape(K, 4)
-            R = np.asarray(_quats_to_rotations(jnp.asarray(q)))[:K]
+            R = quaternions_to_rotations(np.asarray(quaternions, np.float32).reshape(K, 4))
         else:
             R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         tw = np.zeros((K, 6), np.float32) if twists is None else np.asarray(twists, np.float32).reshape(K, 6)
@@ -818,3 +828,61 @@ class SampledReference:
 
 
 jax.tree_util.register_pytree_node(SampledReference, SampledReference.tree_flatten, SampledReference.tree_unflatten)
+
+
+class PackedReference:
+    """A SampledReference as one host array of points, for the tracker's control step.
+
+    `points` is (K, WIDTH) float32, a row per point: t, R (9, row-major), r, omega, v, omega', v'.
+    `window(t)` is the pair of rows (i, i+1) of the segment SampledReference.derivatives interpolates on at
+    time t (the same rule: searchsorted right - 1, clipped to the first and last segment), and
+    `unpack(system, window).sample(t)` equals the whole reference's sample(t) for every t, ends held: a
+    2-point reference clips t to its segment, which for the first and last segment is the whole
+    reference's clip. The tracker jits its step on the window, whose shape never changes, so a reference
+    of any length is adopted without compiling and a step costs the same however long the reference is.
+    """
+
+    WIDTH = 25
+
+    def __init__(self, ref: SampledReference):
+        K = len(ref)
+        self.system = ref.system
+        self.points = np.concatenate(
+            [np.asarray(ref.times, np.float32)[:, None], np.asarray(ref.R, np.float32).reshape(K, 9)]
+            + [np.asarray(a, np.float32).reshape(K, 3) for a in (ref.r, ref.w, ref.v, ref.w_dot, ref.v_dot)],
+            axis=1)
+        self.times = np.ascontiguousarray(self.points[:, 0])
+        self._time_list = self.times.tolist()
+
+    def __len__(self):
+        return self.points.shape[0]
+
+    @property
+    def start(self) -> np.float32:
+        return self.times[0]
+
+    @property
+    def duration(self) -> np.float32:
+        return self.times[-1] - self.times[0]
+
+    def index(self, t):
+        """The segment (first point's index) holding time t (float32 seconds; scalar or array)."""
+        i = np.searchsorted(self.times, np.asarray(t, np.float32), side="right") - 1
+        return np.clip(i, 0, len(self) - 2)
+
+    def window(self, t):
+        """(2, WIDTH) for a scalar t, (n, 2, WIDTH) for times (n,): the points of t's segment."""
+        if np.ndim(t) == 0:  # the control step's: bisect on floats and a view (1 us instead of 15 us)
+            # float32 values compare the same as Python floats; the rule is index()'s
+            i = min(max(bisect.bisect_right(self._time_list, float(np.float32(t))) - 1, 0), len(self) - 2)
+            return self.points[i:i + 2]
+        i = self.index(t)
+        return self.points[np.stack([i, i + 1], axis=-1)]
+
+    @staticmethod
+    def unpack(system: System, points) -> SampledReference:
+        """The SampledReference of packed rows (numpy or traced; (n, WIDTH))."""
+        p = jnp.asarray(points, jnp.float32)
+        n = p.shape[0]
+        cols = [p[:, 10 + 3 * k:13 + 3 * k] for k in range(5)]
+        return SampledReference(system, p[:, 0], p[:, 1:10].reshape(n, 3, 3), *cols)

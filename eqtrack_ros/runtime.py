@@ -10,10 +10,9 @@ The ROS node (ros/tracker.py), offline replay (issue 6) and the tests all drive 
   2. samples the reference at the odometry stamp (x_d, u_d) — or holds the first received pose before
      a reference exists / before it starts, and the final point after it ends;
   3. forms s = (x, x_d, u_d) and calls the controller (p(s) -> π̃ -> lift -> clip) in ONE jitted
-     function, compiled at construction (hold) and in set_reference once per reference length *bucket*:
-     references are padded to the next power of two (at least 16 points) by points *before* their first
-     one that are never sampled (tau is clamped to the real span), so a sample inside [t_0, t_end] is
-     bit-identical to the unpadded reference's and at most ~log2(longest reference) versions compile;
+     function, compiled once at construction: the reference enters it as the two points around the
+     odometry time (references.PackedReference.window, picked in numpy), whose shape never changes, so
+     no reference of any length compiles anything and a step costs the same however long it is;
   4. checks the result: a non-finite command is replaced by the failsafe, and everything is clipped
      to the actuator limits again in numpy, so no command that leaves here can be out of range.
 Staleness is driven by `tick(now, stamp_ns=clock)`: when no good odometry arrived for `stale_timeout`
@@ -25,7 +24,7 @@ stamp of the odometry a lockstep sim waits on): then it is stamped last accepted
 failsafe since that odometry). Failsafe stamps strictly increase.
 
 Every accepted reference is checked against the actuator limits (u_d sampled every control period, as
-references.check_feasibility, but with a compile per length bucket only): an infeasible one is still
+references.check_feasibility, on the same windows, compiled once): an infeasible one is still
 accepted (commands are clipped anyway), counted (`reference_infeasible`) and warned about once, saying
 where and by how much.
 
@@ -46,7 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import lie
-from .references import reference_bucket  # the length-bucket rule (references pads quaternions by it too)
+from .references import PackedReference
 from .systems import PointMassState, RigidBodyState
 from .tracking import TrackingState
 
@@ -264,30 +263,6 @@ def reference_problem(traj: ReferenceTrajectory, world_frame: str = "",
 _FEASIBILITY_CHUNK = 256  # u_d samples per call of the jitted feasibility check (a fixed shape: no recompiles)
 
 
-def pad_reference(ref, n: int):
-    """`ref` (SampledReference) padded to n points by copies of its first point placed *before* it.
-
-    For t in [t_0, t_end] searchsorted lands on the same segment shifted by the padding, so sample(t) is
-    bit-identical to the unpadded reference's; only t < t_0 would differ, so callers clamp t to t_0 (the
-    padded reference's own clip already holds t_end). Padding happens in numpy: no per-length jax ops.
-    """
-    T = np.asarray(ref.times, np.float32)
-    pad = int(n) - T.shape[0]
-    if pad < 0:
-        raise ValueError(f"pad_reference: {T.shape[0]} points do not fit in {n}")
-    if pad == 0:
-        return ref
-    step = np.float32(max(1.0, abs(float(T[0])) * 1e-6))  # strictly increasing in float32 too
-    times = np.concatenate([T[0] - step * np.arange(pad, 0, -1, dtype=np.float32), T]).astype(np.float32)
-
-    def front(a):
-        a = np.asarray(a)
-        return np.concatenate([np.broadcast_to(a[:1], (pad,) + a.shape[1:]), a])
-
-    return type(ref)(ref.system, times, front(ref.R), front(ref.r), front(ref.w), front(ref.v),
-                     front(ref.w_dot), front(ref.v_dot))
-
-
 # --- the tracker core -----------------------------------------------------------------------------
 
 
@@ -326,17 +301,18 @@ class TrackerCore:
             mu, f = body_wrench(system, u)
             return u, mu, f, ok
 
-        def track(ref, t0, tau, position, orientation, angular, linear):
-            # ref is padded before t0 (pad_reference): clamping to t0 keeps every sample on the real points
-            x_d, u_d = ref.sample(jnp.maximum(tau, t0))
+        def track(window, tau, position, orientation, angular, linear):
+            # window: the reference's two points around tau (PackedReference.window); same sample as the whole
+            x_d, u_d = PackedReference.unpack(system, window).sample(tau)
             return law(position, orientation, angular, linear, x_d, jnp.asarray(u_d, jnp.float32))
 
-        def actions(ref, t0, times):  # u_d at `times` (feasibility check)
-            return jax.vmap(lambda t: ref.action(jnp.maximum(t, t0)))(times)
+        def actions(windows, times):  # u_d at `times` (feasibility check), each on its own window
+            return jax.vmap(lambda w, t: PackedReference.unpack(system, w).action(t))(windows, times)
 
-        # One compiled function per path (hold / track); SampledReference is a pytree, so `track` (and the
-        # feasibility check) compile once per reference length bucket, in set_reference, never inside a
-        # control step.
+        # One compiled function per path (hold / track) and one feasibility check, all compiled here: the
+        # reference enters as the fixed-size window around the sampled time, so no reference, whatever its
+        # length, compiles anything when it arrives (a compile on the control thread stalled it 0.5-1.2 s)
+        # or inside a control step.
         self._law = jax.jit(law)
         self._track = jax.jit(track)
         self._actions = jax.jit(actions)
@@ -350,8 +326,7 @@ class TrackerCore:
         self.warned: set[str] = set()
         self.mode = "waiting"
         self.reference = None  # SampledReference (as received)
-        self._padded = None  # the same, padded to its length bucket (what the jitted step samples)
-        self._t0 = np.float32(0.0)  # its first real time
+        self._packed = None  # the same as host points (PackedReference: what the jitted step samples)
         self.trajectory: ReferenceTrajectory | None = None
         self.feasibility = None  # references.Feasibility of the current reference
         self.details: dict[str, str] = {}  # kind -> what was wrong the last time (rejects and WARN_KINDS)
@@ -367,15 +342,24 @@ class TrackerCore:
         self._last_good_time = None  # caller's steady clock
 
     def _warm_up(self):
-        """Compile the control law once, so the first real odometry sample pays no compile time."""
+        """Compile the control law, the tracking step and the feasibility check once, here: neither the first
+        odometry sample nor any reference pays compile time later."""
         p, q = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)
         x_d, u_d = self._rest(p, q)
-        jax.block_until_ready(self._law(p, q, np.zeros(3, np.float32), np.zeros(3, np.float32), x_d, u_d))
+        z3 = np.zeros(3, np.float32)
+        jax.block_until_ready(self._law(p, q, z3, z3, x_d, u_d))
+        from .references import SampledReference
+
+        packed = PackedReference(SampledReference.from_arrays(self.system, [0.0, 1.0], np.zeros((2, 3)),
+                                                              quaternions=np.tile(q, (2, 1))))
+        t = np.float32(0.5)
+        jax.block_until_ready(self._track(packed.window(t), t, p, q, z3, z3))
+        times = np.full(_FEASIBILITY_CHUNK, t, np.float32)
+        jax.block_until_ready(self._actions(packed.window(times), times))
 
     def compile_count(self) -> int:
-        """Compiled versions of the control step: hold + one per reference length bucket (reference_bucket),
-        so at most ~log2(longest reference) ever; never per step. The feasibility check's own compiles (also
-        one per bucket) are feasibility_compile_count()."""
+        """Compiled versions of the control step (hold + track): 2 from construction on, whatever references
+        arrive; never per step or per reference. The feasibility check's: feasibility_compile_count() (1)."""
         return int(self._law._cache_size()) + int(self._track._cache_size())
 
     def feasibility_compile_count(self) -> int:
@@ -416,13 +400,7 @@ class TrackerCore:
                 kind, detail = "reference_invalid", str(exc)
         if kind is not None:
             return False, self._reject(kind, detail)
-        # on the device once: numpy arrays would be copied in on every control step (the quadrotor's step
-        # took 0.143 ms p50 that way with a 61 s reference and 0.086 ms with device arrays; BENCHMARKS.md)
-        padded = jax.device_put(pad_reference(ref, reference_bucket(len(ref))))
-        t0 = np.float32(np.asarray(ref.times)[0])
-        z3, q0 = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)
-        jax.block_until_ready(self._track(padded, t0, t0, z3, q0, z3, z3))  # compile now (new bucket only)
-        self.reference, self._padded, self._t0, self.trajectory = ref, padded, t0, traj
+        self.reference, self._packed, self.trajectory = ref, PackedReference(ref), traj
         self._hold_kind = None
         self.feasibility = feas = self._check_feasibility()
         if not feas.feasible:
@@ -435,10 +413,11 @@ class TrackerCore:
 
     def _check_feasibility(self):
         """references.check_feasibility of the current reference (u_d every control period over its span),
-        evaluated on the padded reference in fixed-size chunks: one compile per length bucket."""
+        evaluated on the reference's windows in fixed-size chunks with the check compiled in _warm_up."""
         from .references import check_feasibility
 
-        return check_feasibility(self.reference, actions=lambda t: self._actions(self._padded, self._t0, t),
+        # the packed (host) reference: its start and duration are numpy, no per-length jax op
+        return check_feasibility(self._packed, actions=lambda t: self._actions(self._packed.window(t), t),
                                  chunk=_FEASIBILITY_CHUNK)
 
     def odometry_problem(self, odom: Odometry) -> tuple[str | None, str]:
@@ -499,7 +478,8 @@ class TrackerCore:
                 np.asarray(odom.angular, np.float32), np.asarray(odom.linear, np.float32))
         mode, hold = self.desired_mode(odom.stamp)
         if hold is None:
-            u, mu, f, ok = self._track(self._padded, self._t0, np.float32(odom.stamp - self.trajectory.start), *args)
+            tau = np.float32(odom.stamp - self.trajectory.start)
+            u, mu, f, ok = self._track(self._packed.window(tau), tau, *args)
         else:
             u, mu, f, ok = self._law(*args, *hold)
         u = np.asarray(u, np.float64)
@@ -537,10 +517,10 @@ class TrackerCore:
         return self._hold
 
     def excuse(self, seconds: float) -> None:
-        """Do not count `seconds` the caller spent unable to read odometry (adopting a reference compiled its
-        control step: 0.3-0.5 s for a new length bucket) as odometry staleness: the odometry that arrived
-        meanwhile is waiting in the queue, and a failsafe would answer none of it. The price: odometry that
-        really stopped meanwhile reaches the failsafe up to `seconds` later."""
+        """Do not count `seconds` the caller spent unable to read odometry (adopting a reference: a few ms,
+        up to ~20 ms for a 10-minute one) as odometry staleness: the odometry that arrived meanwhile is
+        waiting in the queue, and a failsafe would answer none of it. The price: odometry that really
+        stopped meanwhile reaches the failsafe up to `seconds` later."""
         if self._last_good_time is not None and seconds > 0:
             self._last_good_time += seconds
 

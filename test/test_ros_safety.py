@@ -186,6 +186,48 @@ def test_input_safety(graph):
         assert np.all(np.isfinite([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]))
 
 
+def test_replanning_mid_flight_answers_every_odometry(graph):
+    """References of new lengths arriving during a flight (a re-planning planner): each is adopted in
+    milliseconds on the control thread, every odometry message is answered, no failsafe. Adopting one used to
+    compile the control step for each new length bucket (0.3-1.2 s): odometry queued meanwhile (depth 20)
+    and older messages were dropped unanswered."""
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.runtime import ReferenceTrajectory, planned_trajectory
+    from eqtrack_ros.systems import make_system
+
+    g = graph
+    system = make_system("quadrotor")
+    dt, dt_ns = system.dt, int(round(system.dt * 1e9))
+    base_s = 500.0  # after every stamp of test_input_safety: in order, not a time reset
+    # 151, 366, 2051 and 4501 points: none in a length seen before (the first flight's reference has 1001)
+    plans = [planned_trajectory(system, seed=seed, duration=d) for seed, d in ((3, 3.0), (4, 7.3), (5, 41.0),
+                                                                              (6, 90.0))]
+    st, kv = wait_diag(g, lambda st, kv: True)
+    episodes = int(kv["failsafe_count"])
+    sent, k = [], 0
+    for plan in plans:
+        g["pub_ref"].publish(convert.reference_msg(ReferenceTrajectory(**{**plan.__dict__, "start": base_s})))
+        g["references"] = g.get("references", 0) + 1
+        for _ in range(int(round(0.6 / dt))):  # keep flying at the control rate meanwhile
+            stamp = int(base_s * 1e9) + k * dt_ns
+            j = min(k, len(plans[0].times) - 1)
+            g["pub_odom"].publish(convert.odometry_msg(stamp, plans[0].positions[j], plans[0].orientations[j],
+                                                       plans[0].angular[j], plans[0].linear[j]))
+            g.setdefault("sent", []).append(stamp)
+            sent.append(stamp)
+            k += 1
+            spin(g, dt)
+    st, kv = wait_diag(g, lambda st, kv: int(kv["accepted"]) > 0 and kv["reference"] == f"{len(plans[-1].times)} points")
+    spin(g, 0.3)
+    answered = {convert.time_ns(m.header.stamp) for _, m in g["wrench"]}
+    unanswered = [s for s in sent if s not in answered]
+    assert not unanswered, f"{len(unanswered)} of {len(sent)} odometry messages unanswered while re-planning"
+    assert kv["reference"] == f"{len(plans[-1].times)} points" and kv["mode"] == "tracking"
+    assert int(kv["failsafe_count"]) == episodes
+    # the worst control-thread time of any reference this tracker adopted (the 1001-point one included)
+    assert float(kv["reference_adopt_ms.max"]) <= 100.0, kv["reference_adopt_ms.max"]
+
+
 def test_sigterm_finalises_the_tracker_bag(graph):
     """The tracker's own bag (log_bag) is complete after SIGTERM: every command seen on the wire is in it."""
     from eqtrack_ros.ros import convert

@@ -4,6 +4,7 @@ No ROS graph here: these run in-process in a few seconds. The ROS-graph tests ar
 """
 
 import json
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -344,46 +345,86 @@ def test_large_backwards_stamp_is_a_time_reset(setup, fresh):
     assert cmd is not None and warn == "time_reset" and core.status()["time_resets"] == 2
 
 
-def test_reference_length_buckets_compile_once_and_sample_identically(setup, fresh):
+class _CompileLog(logging.Handler):
+    """Counts XLA compilations (jax's log_compiles records) while installed."""
+
+    def __init__(self):
+        super().__init__()
+        self.compiled: list[str] = []
+
+    def emit(self, record):
+        if record.getMessage().startswith("Compiling"):
+            self.compiled.append(record.getMessage()[:160])
+
+    def __enter__(self):
+        self._previous = jax.config.jax_log_compiles
+        jax.config.update("jax_log_compiles", True)
+        logging.getLogger("jax").addHandler(self)
+        return self
+
+    def __exit__(self, *exc):
+        logging.getLogger("jax").removeHandler(self)
+        jax.config.update("jax_log_compiles", self._previous)
+
+
+def test_references_of_any_length_are_adopted_and_tracked_without_compiling(setup, fresh):
+    """No reference compiles anything when it arrives or while it is tracked (a compile on the control thread
+    stalled the tracker 0.5-1.2 s); fails if the step depends on the reference's length again."""
     system, core, traj = setup
     core = fresh
-    assert [runtime.reference_bucket(n) for n in (1, 2, 16, 17, 151, 256, 257)] == [16, 16, 16, 32, 256, 256, 512]
-    d = traj.__dict__
+    long = runtime.planned_trajectory(system, seed=2, duration=60.0)
+    d = long.__dict__
     cut = lambda n: runtime.ReferenceTrajectory(**{k: (v[:n] if isinstance(v, np.ndarray) else v)  # noqa: E731
                                                    for k, v in d.items()})
-    a, b = cut(70), cut(120)  # both pad to 128 points
-    n0, f0 = core.compile_count(), core.feasibility_compile_count()
-    assert core.set_reference(a)[0]
-    n1 = core.compile_count()
-    assert n1 <= n0 + 1 and core.feasibility_compile_count() <= f0 + 1
-    from eqtrack_ros import references
+    counts = core.compile_count(), core.feasibility_compile_count()
+    assert counts == (2, 1)  # hold + track, and the feasibility check: all compiled at construction
+    with _CompileLog() as log:
+        for n in (1, 2, 3, 17, 70, 129, 1000, len(long.times)):
+            core.reset()  # the odometry below starts at t = 0 for every reference
+            ok, _ = core.set_reference(cut(n))
+            assert ok and len(core.reference) == max(n, 2)  # a single point is held as two
+            for k in sorted({0, n // 2, n - 1}):
+                t = float(long.times[k])
+                cmd, _ = core.on_odometry(odom_at(long, k, t, position=long.positions[k] + 0.05), t)
+                assert cmd.mode == "tracking" and core.within_limits(cmd.u)
+    assert log.compiled == [], log.compiled
+    assert (core.compile_count(), core.feasibility_compile_count()) == counts
 
-    q1 = references._quats_to_rotations._cache_size()  # building the reference (quaternions -> R) too
-    assert core.set_reference(b)[0]
-    assert core.compile_count() == n1 and core.feasibility_compile_count() <= f0 + 1  # same bucket: no compile
-    assert references._quats_to_rotations._cache_size() == q1
-    # the padded reference samples bit-identically to the unpadded one inside [t0, t_end]
-    ref, padded = core.reference, core._padded
-    assert len(padded) == 128 and len(ref) == 120
-    # held on the device: a control step does not copy the reference in again
-    assert all(isinstance(leaf, jax.Array) for leaf in jax.tree_util.tree_leaves(padded))
-    T = np.asarray(ref.times)
-    taus = np.concatenate([T, 0.5 * (T[1:] + T[:-1]), [T[-1], T[0]]]).astype(np.float32)
-    sample = jax.jit(lambda r, t: r.sample(t))
-    for tau in taus[::7]:
-        want = jax.tree_util.tree_leaves(sample(ref, tau))
-        got = jax.tree_util.tree_leaves(sample(padded, jnp.maximum(tau, core._t0)))
-        assert all(np.array_equal(w, g) for w, g in zip(want, got)), tau
-    # and the commands: the control step on the padded reference vs the same step on the unpadded one
-    for i in (0, 3, 60, 119):
-        t = float(b.times[i])
+
+def test_reference_window_samples_exactly_like_the_whole_reference(setup, fresh):
+    from eqtrack_ros.references import PackedReference
+
+    system, core, traj = setup
+    core = fresh
+    assert core.set_reference(traj)[0]
+    ref, packed = core.reference, core._packed
+    T = packed.times
+    assert len(packed) == len(ref) == len(traj.times)
+    # point times, midpoints, both ends and beyond them (ends held), float32 as the tracker passes them
+    taus = np.concatenate([T, 0.5 * (T[1:] + T[:-1]), [T[0] - 1.0, T[-1] + 1.0, np.nextafter(T[-1], np.inf)]])
+    taus = taus.astype(np.float32)
+    windows = packed.window(taus)  # the feasibility check's vectorised path
+    whole = jax.jit(lambda r, t: r.sample(t))
+    part = jax.jit(lambda w, t: PackedReference.unpack(system, w).sample(t))
+    for k, tau in enumerate(taus):
+        w = packed.window(tau)  # the control step's scalar path: the same segment
+        np.testing.assert_array_equal(w, windows[k])
+        assert w[0, 0] <= max(tau, T[0]) and (min(tau, T[-1]) <= w[1, 0])
+        want = jax.tree_util.tree_leaves(whole(ref, tau))
+        got = jax.tree_util.tree_leaves(part(w, tau))
+        assert all(np.array_equal(a, b) for a, b in zip(want, got)), tau
+    # and the control step: the command equals the control law on the whole reference's sample
+    for i in (0, 3, len(T) // 2, len(T) - 1):
+        t = float(traj.times[i])
         cmd, _ = core.on_odometry(odom_at(traj, i, t, position=traj.positions[i] + 0.05), t)
         assert cmd.mode == "tracking"
         args = [np.asarray(x, np.float32) for x in (traj.positions[i] + 0.05, traj.orientations[i],
                                                     traj.angular[i], traj.linear[i])]
-        u, mu, f, _ = core._track(ref, core._t0, np.float32(t - b.start), *args)  # compiles (test only)
-        np.testing.assert_array_equal(cmd.u, np.clip(np.asarray(u, np.float64), core.lower, core.upper))
-        np.testing.assert_array_equal(cmd.force, np.asarray(f, np.float64))
+        x_d, u_d = whole(ref, np.float32(t - traj.start))
+        u, mu, f, _ = core._law(*args, x_d, jnp.asarray(u_d, jnp.float32))
+        np.testing.assert_allclose(cmd.u, np.clip(np.asarray(u, np.float64), core.lower, core.upper),
+                                   rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(cmd.force, np.asarray(f, np.float64), rtol=1e-5, atol=1e-6)
 
 
 def test_infeasible_reference_is_accepted_counted_and_described(setup, fresh):

@@ -124,6 +124,7 @@ class TrackerNode(Node):
         self.body_frame = p["body_frame"] or "base_link"
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.latency_ms: list[float] = []
+        self.adopt_ms = self.adopt_ms_max = None  # time spent in on_reference: the last message's, the worst
 
         # the bag's subscriptions first, so they are matched no later than the tracker's own
         self.recorder = None
@@ -166,9 +167,12 @@ class TrackerNode(Node):
     def on_reference(self, msg):
         started = self._now()
         ok, kind = self.core.set_reference(convert.reference_from_msg(msg))
-        # a new length bucket compiles the control step here, on the control thread (0.3-0.5 s): that time is
-        # the tracker's, not the odometry's (TrackerCore.excuse), so no false failsafe follows it
-        self.core.excuse(self._now() - started)
+        # adopting runs on the control thread (a few ms, nothing is compiled): that time is the tracker's, not
+        # the odometry's (TrackerCore.excuse), so no false failsafe can follow it; diagnostics report it
+        busy = self._now() - started
+        self.core.excuse(busy)
+        self.adopt_ms = busy * 1e3
+        self.adopt_ms_max = max(self.adopt_ms, self.adopt_ms_max or 0.0)
         self._warn(kind)
         if ok:
             self.get_logger().info(f"reference: {len(msg.points)} points, {self.core.trajectory.duration:.1f} s")
@@ -208,7 +212,10 @@ class TrackerNode(Node):
         lat = np.asarray(self.latency_ms[-1000:]) if self.latency_ms else np.zeros(1)
         status.update({"latency_ms.p50": f"{np.percentile(lat, 50):.3f}",
                        "latency_ms.p99": f"{np.percentile(lat, 99):.3f}",
-                       "latency_ms.max": f"{lat.max():.3f}"})
+                       "latency_ms.max": f"{lat.max():.3f}",
+                       # control-thread time per reference message (last, and worst so far)
+                       "reference_adopt_ms": "" if self.adopt_ms is None else f"{self.adopt_ms:.1f}",
+                       "reference_adopt_ms.max": "" if self.adopt_ms_max is None else f"{self.adopt_ms_max:.1f}"})
         level, message = diagnostic_summary(status)
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()
