@@ -53,7 +53,7 @@ LABELS = {
 
 
 def fields_for(system: System) -> tuple[str, ...]:
-    return FIELDS[:2] if system.name == "particle" else FIELDS
+    return FIELDS if system.has_attitude else FIELDS[:2]
 
 
 def rms(sq, axis=-1):

@@ -26,7 +26,7 @@ def sample_squared_errors(system, x, x_d) -> dict:
         "position_cm": jnp.sum((100.0 * (system.position(x) - system.position(x_d))) ** 2),
         "velocity_cm_s": jnp.sum((100.0 * (system.world_velocity(x) - system.world_velocity(x_d))) ** 2),
     }
-    if system.name != "particle":
+    if system.has_attitude:
         out["rotation_rad"] = lie.so3_angle(x.R.T @ x_d.R) ** 2
         out["angular_velocity_rad_s"] = jnp.sum((x.w - x_d.w) ** 2)
     return out

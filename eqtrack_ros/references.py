@@ -367,9 +367,9 @@ def sample_lissajous(system: System, key) -> Reference:
     k_pos, k_att, k_rot, k_yaw0 = jax.random.split(key, 4)
     A, f, ph = _lissajous(k_pos, rng.position_amplitude, rng.frequency, 3)
     position = LissajousCurve(A, f, ph, jnp.zeros(3, dtype=jnp.float32))
-    if system.name == "particle":
+    if not system.has_attitude:
         return Reference(system, position, kind="none")
-    if system.name == "quadrotor":
+    if system.flat_references:
         Y, fy, phy = _lissajous(k_att, rng.yaw_amplitude, rng.frequency, 1)
         psi0 = jax.random.uniform(k_yaw0, (1,), minval=-jnp.pi, maxval=jnp.pi)
         return Reference(system, position, LissajousCurve(Y, fy, phy, psi0), kind="flat")
@@ -596,9 +596,9 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
         raise ReferenceFileError(f"{path}:{header_line}:{col['ax'] + 1}: accelerations need velocities vx, vy, vz")
     if has_yaw and has_q:
         raise ReferenceFileError(f"{path}:{header_line}:{col['yaw'] + 1}: give either yaw or a quaternion, not both")
-    if system.name == "particle" and (has_yaw or has_q):
+    if not system.has_attitude and (has_yaw or has_q):
         c = col["yaw"] if has_yaw else col["qx"]
-        raise ReferenceFileError(f"{path}:{header_line}:{c + 1}: the particle has no attitude; drop this column")
+        raise ReferenceFileError(f"{path}:{header_line}:{c + 1}: the {system.name} has no attitude; drop this column")
     if len(data) < 6:
         raise ReferenceFileError(f"{path}:{lines[-1] if lines else header_line}:1: need at least 6 samples, got {len(data)}")
     t = data[:, col["t"]]
@@ -628,7 +628,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
                     f"{atol:g} + {rtol:g} x the column's largest value); check its units and frame (world)")
     duration = float(t[-1])
 
-    if system.name == "particle":
+    if not system.has_attitude:
         ref = Reference(system, position, duration=duration, kind="none")
     else:
         if has_q:
@@ -641,7 +641,7 @@ def load_reference_csv(system: System, path, smoothing: float = 1e-10, check: bo
             for k in range(1, len(q)):  # q and -q are the same attitude: keep the curve continuous
                 if np.dot(q[k], q[k - 1]) < 0:
                     q[k] = -q[k]
-        if system.name == "quadrotor":
+        if system.flat_references:
             if has_q:
                 yaw = flat_yaw(quaternions_to_rotations(q))
             else:
@@ -673,7 +673,7 @@ def save_reference_csv(ref: Reference, path, times) -> None:
     x, xdot, _ = jax.jit(jax.vmap(ref.derivatives))(jnp.asarray(times, jnp.float32))
     t = np.asarray(times, dtype=np.float64)
     cols = {"t": t}
-    if system.name == "particle":
+    if not system.has_attitude:
         v, a = np.asarray(x.v), np.asarray(xdot)
     else:
         R, vb, w = np.asarray(x.R), np.asarray(x.v), np.asarray(x.w)
@@ -764,7 +764,7 @@ class SampledReference:
             R = np.broadcast_to(np.eye(3, dtype=np.float32), (K, 3, 3))
         tw = np.zeros((K, 6), np.float32) if twists is None else np.asarray(twists, np.float32).reshape(K, 6)
         tr = np.zeros((K, 6), np.float32) if twist_rates is None else np.asarray(twist_rates, np.float32).reshape(K, 6)
-        if system.name == "particle" and not np.allclose(R, np.eye(3), atol=1e-6):
+        if not system.has_attitude and not np.allclose(R, np.eye(3), atol=1e-6):
             # a point mass has no attitude: the points' body twist and rate in world (v = R v_b,
             # a = R (v_b' + w x v_b)), R = I: the convention of from_reference and of the particle's state
             w, vb, vb_dot = tw[:, :3], tw[:, 3:], tr[:, 3:]
@@ -784,7 +784,7 @@ class SampledReference:
         times = jnp.asarray(times, jnp.float32)
         x, xdot, _ = jax.jit(jax.vmap(ref.derivatives))(times)
         K = times.shape[0]
-        if ref.system.name == "particle":
+        if not ref.system.has_attitude:
             z = jnp.zeros((K, 3), jnp.float32)
             return cls(ref.system, times, jnp.broadcast_to(jnp.eye(3), (K, 3, 3)), x.r, z, x.v, z, xdot)
         return cls(ref.system, times, x.R, x.r, x.w, x.v, xdot[:, :3], xdot[:, 3:])
@@ -813,7 +813,7 @@ class SampledReference:
         lerp = lambda a: (1.0 - s) * a[i] + s * a[i + 1]  # noqa: E731
         v, v_dot = lerp(self.v), lerp(self.v_dot)
         sys = self.system
-        if sys.name == "particle":
+        if not sys.has_attitude:
             x = PointMassState(r=r, v=v)
             return x, v_dot, sys.inverse_dynamics(x, v_dot)
         R = R0 @ lie.so3_exp(s * lie.so3_log(R0.T @ R1))

@@ -133,8 +133,11 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", s
     if not flight.system_name:
         raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
                        f"{sorted(hardware) or 'none'}); pass --system")
-    if flight.system_name == "quadrotor" and not flight.rotors:
-        raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' (quadrotor rotor thrusts) holds no messages")
+    from .systems import takes_actuator_commands
+
+    if takes_actuator_commands(flight.system_name) and not flight.rotors:
+        raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' ({flight.system_name} actuator commands) "
+                       f"holds no messages")
     return flight
 
 
@@ -200,7 +203,7 @@ def recorded_commands(flight: RecordedFlight):
     notes = []
     rotors = None
     system = make_system(flight.system_name)
-    if flight.system_name == "quadrotor":
+    if not system.wrench_input:
         if len(flight.rotors) == len(flight.wrench_stamps_ns):
             rotors = flight.rotors
         else:
@@ -212,7 +215,7 @@ def recorded_commands(flight: RecordedFlight):
         if stamp in out:
             duplicates += 1  # e.g. a failsafe tick at an odometry stamp: keep the first (the answer)
             continue
-        if flight.system_name == "quadrotor":
+        if not system.wrench_input:
             u = rotors[k] if rotors is not None else None
         else:
             u = wrench_command(system, torque, force)
@@ -229,8 +232,10 @@ def _stats(diff) -> dict:
 def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
     """Per-channel max / RMS |recomputed - recorded| over commands paired by stamp; and the series."""
     recorded, duplicates, notes = recorded_commands(flight)
-    u_names = (WRENCH_CHANNELS[3:] if system.name == "particle" else WRENCH_CHANNELS if system.name == "astrobee"
-               else tuple(f"rotor_{i}" for i in range(system.u_lower.shape[0])))
+    if system.wrench_input:  # u is the wrench itself: torque and force, or a point mass's force alone
+        u_names = WRENCH_CHANNELS if system.has_attitude else WRENCH_CHANNELS[3:]
+    else:
+        u_names = tuple(f"{system.actuator_label}_{i}" for i in range(system.action_dim))
     rows = {"t": [], "rec_u": [], "new_u": [], "rec_w": [], "new_w": []}
     modes: dict[str, int] = {}
     unanswered_recorded = unanswered_new = 0
@@ -258,8 +263,8 @@ def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
     if len(series["new_w"]):
         for j, name in enumerate(WRENCH_CHANNELS):
             if name in channels:
-                continue  # the particle's/astrobee's u is the wrench itself
-            channels[f"wrench.{name}" if system.name == "quadrotor" else name] = {
+                continue  # a wrench-input system's u is the wrench itself
+            channels[name if system.wrench_input else f"wrench.{name}"] = {
                 **_stats(series["new_w"][:, j] - series["rec_w"][:, j]),
                 "recorded_max_abs": float(np.abs(series["rec_w"][:, j]).max())}
     u_diff = (series["new_u"] - series["rec_u"]) if len(series["new_u"]) else np.zeros((0,))

@@ -145,10 +145,10 @@ def replayed_config(diagnostics: list[dict]) -> dict:
 
 
 def odometry_state(system, position, orientation, angular, linear):
-    """Odometry arrays -> the system's state x (quaternion normalised; particle velocity to world)."""
+    """Odometry arrays -> the system's state x (quaternion normalised; a point mass's velocity to world)."""
     position = jnp.asarray(position, jnp.float32)
     R = lie.quat_to_rotation(jnp.asarray(orientation, jnp.float32))
-    if system.name == "particle":
+    if not system.has_attitude:
         return PointMassState(r=position, v=R @ jnp.asarray(linear, jnp.float32))
     return RigidBodyState(
         R=R, r=position, w=jnp.asarray(angular, jnp.float32), v=jnp.asarray(linear, jnp.float32)
@@ -165,17 +165,13 @@ def state_odometry(system, x):
 
 def body_wrench(system, u):
     """Actuator command -> equivalent body wrench (torque N·m, force N), for `cmd_wrench`."""
-    if hasattr(system, "wrench"):
-        mu, f = system.wrench(u)
-        return jnp.asarray(mu, jnp.float32), jnp.asarray(f, jnp.float32)
-    return jnp.zeros(3, jnp.float32), jnp.asarray(u, jnp.float32)
+    mu, f = system.wrench(u)
+    return jnp.asarray(mu, jnp.float32), jnp.asarray(f, jnp.float32)
 
 
 def wrench_command(system, torque, force):
-    """Body wrench on `cmd_wrench` -> actuator command for the particle (force) and Astrobee (mu, f)."""
-    if system.name == "particle":
-        return np.asarray(force, np.float64)
-    return np.concatenate([np.asarray(torque, np.float64), np.asarray(force, np.float64)])
+    """Body wrench on `cmd_wrench` -> actuator command of a system with wrench input (System.from_wrench)."""
+    return np.asarray(system.from_wrench(np.asarray(torque, np.float64), np.asarray(force, np.float64)), np.float64)
 
 
 def rest_state(system, position, orientation):
@@ -186,7 +182,7 @@ def rest_state(system, position, orientation):
     about roll x pitch; a hold is a level pose, so either would do, and this one matches the tools.)
     """
     position = jnp.asarray(position, jnp.float32)
-    if system.name == "particle":
+    if not system.has_attitude:
         return PointMassState(r=position, v=jnp.zeros(3, jnp.float32))
     R = lie.quat_to_rotation(jnp.asarray(orientation, jnp.float32))
     if getattr(system, "gravity", 0.0):
@@ -197,17 +193,13 @@ def rest_state(system, position, orientation):
 
 def rest_action(system, x_rest):
     """u_d holding x_rest: inverse dynamics with zero acceleration, clipped."""
-    return system.clip(jnp.asarray(system.inverse_dynamics(x_rest, jnp.zeros(_xdot_size(system), jnp.float32))))
+    return system.clip(jnp.asarray(system.inverse_dynamics(x_rest, jnp.zeros(system.xdot_size, jnp.float32))))
 
 
 def failsafe_command(system) -> np.ndarray:
     """The documented failsafe: the command that holds a level body at rest (see module docstring)."""
     x = rest_state(system, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
     return np.asarray(rest_action(system, x), np.float64)
-
-
-def _xdot_size(system) -> int:
-    return 3 if system.name == "particle" else 6
 
 
 def build_reference(system, traj: ReferenceTrajectory):

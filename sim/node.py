@@ -1,8 +1,8 @@
 """`sim`: the simulator node. Publishes `odom` at the control rate and `/clock`; applies commands.
 
 Lockstep (default): publish odometry for stamp k, wait for the command answering stamp k (cmd_wrench
-header stamp == odom stamp; for the quadrotor the cmd_rotor_thrusts sent with it, matched through the
-mixer), step, repeat — deterministic and as fast as the nodes allow (`real_time_factor` > 0 throttles).
+header stamp == odom stamp; for a system with actuator commands, the quadrotor, the cmd_rotor_thrusts sent
+with it, matched through the system's actuator-to-wrench map), step, repeat — deterministic and as fast as the nodes allow (`real_time_factor` > 0 throttles).
 A missing answer is waited for `lockstep_timeout` s (wall), then the last command is held (warning).
 Realtime (`lockstep: false`): a wall timer at dt / real_time_factor applies the latest command (ZOH);
 the timer starts stepping once the first command has arrived (the vehicle is held until then).
@@ -168,8 +168,8 @@ class SimNode(Node):
         if p["wait_for_tracker"]:
             self.create_subscription(DiagnosticArray, "diagnostics", self.on_diagnostics, RELIABLE)
         self.cmd_topic = "cmd_wrench"
-        if self.system.name == "quadrotor":
-            self.mixer = np.asarray(self.system.mixer, np.float64)  # (4, 4) rotor thrusts -> (f_z, torque)
+        if not self.system.wrench_input:  # actuator commands; the wrench sent with them carries the stamp
+            self.wrench_of = actuator_wrench_map(self.system)
             self.cmd_topic = "cmd_rotor_thrusts"
             self.create_subscription(Float64MultiArray, "cmd_rotor_thrusts", self.on_rotors, RELIABLE)
         rtf = p["real_time_factor"]
@@ -327,8 +327,8 @@ class SimNode(Node):
         if self.plant is None or self.done:
             return
         stamp, torque, force = convert.wrench_from_msg(msg)
-        if self.system.name == "quadrotor":
-            # the rotor thrusts are the command; this wrench, sent with them, carries the stamp they answer
+        if not self.system.wrench_input:
+            # the actuator commands are the command; this wrench, sent with them, carries the stamp they answer
             if not (np.all(np.isfinite(torque)) and np.all(np.isfinite(force))):
                 self._reject("cmd_wrench", "non_finite", "a non-finite command")
             elif not self.p["lockstep"]:
@@ -361,13 +361,13 @@ class SimNode(Node):
         self._try_quadrotor()
 
     def _try_quadrotor(self):
-        """Lockstep pairing: the rotor message whose mixed wrench equals the answering cmd_wrench."""
+        """Lockstep pairing: the actuator message whose wrench equals the answering cmd_wrench."""
         if self.wrench_answer is None:
             return
         stamp, torque, force = self.wrench_answer
-        target = np.concatenate([[force[2]], torque])
+        target = np.concatenate([torque, force])
         for i, u in enumerate(self.rotor_buffer):
-            if np.allclose(self.mixer @ u, target, atol=1e-4, rtol=1e-4):  # buffered thrusts are valid (on_rotors)
+            if np.allclose(self.wrench_of(u), target, atol=1e-4, rtol=1e-4):  # buffered commands are valid (on_rotors)
                 del self.rotor_buffer[: i + 1]
                 self.wrench_answer = None  # answered: a later matching rotor message must not step again
                 self._latency(stamp)
@@ -409,6 +409,23 @@ class SimNode(Node):
                                       f"{self.p['lockstep_timeout']} s; holding the last command")
             self.published_at.pop(self.pending, None)
             self.advance()
+
+
+def actuator_wrench_map(system):
+    """u -> (mu, f) concatenated, in numpy, as System.wrench computes it: a matrix when the map is affine (rotor
+    thrusts: checked on random commands), else the jitted function (one call per buffered message)."""
+    import jax
+    import jax.numpy as jnp
+
+    m = system.action_dim
+    exact = jax.jit(lambda u: jnp.concatenate(system.wrench(u)))
+    offset = np.asarray(exact(jnp.zeros(m, jnp.float32)), np.float64)
+    A = np.asarray(jax.vmap(exact)(jnp.eye(m, dtype=jnp.float32)), np.float64).T - offset[:, None]
+    probe = np.random.default_rng(0).uniform(np.asarray(system.u_lower), np.asarray(system.u_upper), (8, m))
+    if np.allclose(probe @ A.T + offset, np.asarray(jax.vmap(exact)(jnp.asarray(probe, jnp.float32))),
+                   atol=1e-5, rtol=1e-5):
+        return lambda u: A @ u + offset
+    return lambda u: np.asarray(exact(jnp.asarray(u, jnp.float32)), np.float64)
 
 
 def main(args=None):

@@ -98,9 +98,9 @@ class Plant:
             p = p + sp * self.rng.standard_normal(3)
         if sv:
             v = v + sv * self.rng.standard_normal(3)
-        if sw and self.system.name != "particle":
+        if sw and self.system.has_attitude:
             w = w + sw * self.rng.standard_normal(3)
-        if sa and self.system.name != "particle":  # q <- q · exp(sa z): one compiled call (eager jax: ≈ 8 ms)
+        if sa and self.system.has_attitude:  # q <- q · exp(sa z): one compiled call (eager jax: ≈ 8 ms)
             q = np.asarray(self._perturb(q, sa * self.rng.standard_normal(3)), np.float64)
         return p, q, w, v
 

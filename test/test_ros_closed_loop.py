@@ -238,6 +238,7 @@ def test_bad_reference_file_fails_with_the_files_message(tmp_path):
 
 # closed_loop's options, checked before any process starts (check_args; main prints them, exit 2)
 BAD_OPTIONS = {
+    "system_unknown": (["--system", "hexacopter"], "--system: unknown system 'hexacopter'; known systems: particle"),
     "duration_zero": (["--duration", "0"], "--duration must be a finite number of seconds > 0"),
     "duration_nan": (["--duration", "nan"], "--duration must be a finite number of seconds > 0"),
     "rtf_negative": (["--real-time-factor", "-1"], "--real-time-factor must be finite and > 0"),

@@ -31,9 +31,12 @@ LATCHED_TOPICS = {"reference"}
 
 
 def default_topics(system_name: str) -> list[tuple[str, str]]:
-    """The flight topics of one vehicle (relative names) for `system_name`."""
+    """The flight topics of one vehicle (relative names) for `system_name`: with its actuator commands
+    (cmd_rotor_thrusts) when the system takes actuator values rather than a wrench."""
+    from ..systems import takes_actuator_commands
+
     topics = [ODOM, REFERENCE, WRENCH, DIAGNOSTICS, CLOCK]
-    if system_name == "quadrotor":
+    if takes_actuator_commands(system_name):
         topics.insert(3, ROTORS)
     return topics
 

@@ -28,7 +28,8 @@ MODULES = {"sim": "eqtrack_sim.node", "reference": "eqtrack_ros.ros.reference",
 
 def build_parser():
     ap = argparse.ArgumentParser(prog="closed_loop", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--system", required=True, choices=["particle", "astrobee", "quadrotor"])
+    ap.add_argument("--system", required=True, help="a registered system (systems.SYSTEMS): particle, astrobee, "
+                    "quadrotor")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--variant", default="", help="policy variant (default: the full reduction)")
     g.add_argument("--controller", default="policy", help="'policy' (default) or an analytic baseline")
@@ -107,6 +108,10 @@ def check_args(args):
     def finite(*values):
         return all(math.isfinite(v) for v in values)
 
+    from ..systems import system_names
+
+    if args.system not in system_names():
+        raise ValueError(f"--system: unknown system {args.system!r}; known systems: {', '.join(system_names())}")
     if not (finite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be a finite number of seconds > 0, got {args.duration}")
     rtf = args.real_time_factor

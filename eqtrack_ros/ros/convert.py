@@ -142,11 +142,11 @@ def wrench_from_msg(msg: WrenchStamped) -> tuple[int, np.ndarray, np.ndarray]:
     return time_ns(msg.header.stamp), _v3(msg.wrench.torque), _v3(msg.wrench.force)
 
 
-def rotor_msg(u) -> Float64MultiArray:
-    """Rotor thrusts [N], layout label `rotor`. Float64MultiArray has no header: the stamp it answers
-    is on the `cmd_wrench` published with it."""
+def rotor_msg(u, label: str = ROTOR_LABEL) -> Float64MultiArray:
+    """Actuator commands (rotor thrusts [N]), layout label `label` (the system's actuator_label, `rotor`).
+    Float64MultiArray has no header: the stamp it answers is on the `cmd_wrench` published with it."""
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=ROTOR_LABEL, size=len(u), stride=len(u))]
+    msg.layout.dim = [MultiArrayDimension(label=label, size=len(u), stride=len(u))]
     msg.data = [float(a) for a in u]
     return msg
 

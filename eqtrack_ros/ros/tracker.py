@@ -141,7 +141,7 @@ class TrackerNode(Node):
         self.sub_ref = self.create_subscription(MultiDOFJointTrajectory, "reference", self.on_reference, LATCHED)
         self.pub_wrench = self.create_publisher(WrenchStamped, "cmd_wrench", RELIABLE)
         self.pub_rotors = (self.create_publisher(Float64MultiArray, "cmd_rotor_thrusts", RELIABLE)
-                           if system.name == "quadrotor" else None)
+                           if not system.wrench_input else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", RELIABLE)
         qos = BEST_EFFORT if p["odom_best_effort"] else RELIABLE
         self.sub_odom = self.create_subscription(Odometry, "odom", self.on_odom, qos)
@@ -200,7 +200,7 @@ class TrackerNode(Node):
     def publish(self, cmd):
         assert self.core.within_limits(cmd.u), cmd  # TrackerCore guarantees it; never publish otherwise
         if self.pub_rotors is not None:
-            self.pub_rotors.publish(convert.rotor_msg(cmd.u))
+            self.pub_rotors.publish(convert.rotor_msg(cmd.u, self.system.actuator_label))
         self.pub_wrench.publish(convert.wrench_msg(cmd, self.body_frame))
 
     def publish_diagnostics(self):

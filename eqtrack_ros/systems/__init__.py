@@ -23,6 +23,11 @@ def system_names() -> list[str]:
     return list(SYSTEMS)
 
 
+def takes_actuator_commands(name: str) -> bool:
+    """Whether a known system's commands are actuator values (cmd_rotor_thrusts), not a body wrench."""
+    return name in SYSTEMS and not SYSTEMS[name][0].wrench_input
+
+
 def make_system(name: str, profile_path: str | Path | None = None) -> System:
     """Build a system from its shipped profile (or a user profile YAML of the same schema)."""
     if name not in SYSTEMS:
@@ -54,4 +59,5 @@ __all__ = [
     "System",
     "make_system",
     "system_names",
+    "takes_actuator_commands",
 ]

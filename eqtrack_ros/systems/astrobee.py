@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 
 from .base import ProfileBase
 from .rigid_body import RigidBody, RigidBodyCosts, RigidBodyInitial, RigidBodyState
@@ -36,6 +37,10 @@ class Astrobee(RigidBody):
 
     def wrench(self, u):
         return u[:3], u[3:]
+
+    def from_wrench(self, mu, f):
+        xp = np if isinstance(mu, np.ndarray) and isinstance(f, np.ndarray) else jnp  # numpy stays float64
+        return xp.concatenate([mu, f])
 
     def inverse_dynamics(self, x: RigidBodyState, xdot):
         """u_d = (mu, f) producing twist rate xdot = (omega', v')."""

@@ -92,6 +92,13 @@ class System:
     action_dim: ClassVar[int] = 0
     action_labels: ClassVar[tuple[str, ...]] = ()
 
+    # What the shared code (references, runtime, simulator, metrics, ROS nodes) reads about a system instead
+    # of its name, so a new robot needs no edits there (README, "Adding a robot"):
+    has_attitude: ClassVar[bool] = True  # False: a point mass (state r, v; no orientation, R = I on the wire)
+    wrench_input: ClassVar[bool] = True  # u is a body wrench, sent on cmd_wrench; False: actuator values
+    actuator_label: ClassVar[str] = ""  # without wrench input: the layout label of cmd_<label>_thrusts ("rotor")
+    flat_references: ClassVar[bool] = False  # planned references come from flat outputs (position, yaw)
+
     # --- action box -------------------------------------------------------------------------
     @property
     def u_lower(self):
@@ -160,6 +167,19 @@ class System:
 
     def inverse_dynamics(self, x, xdot):  # pragma: no cover - interface
         raise NotImplementedError
+
+    def wrench(self, u):  # pragma: no cover - interface
+        """Actuator command -> the equivalent body wrench (mu [N·m], f [N]) (cmd_wrench)."""
+        raise NotImplementedError
+
+    def from_wrench(self, mu, f):
+        """Body wrench -> actuator command, for a system with wrench input (the inverse of `wrench`)."""
+        raise NotImplementedError(f"{self.name} takes actuator commands, not a body wrench")
+
+    @property
+    def xdot_size(self) -> int:
+        """Size of the acceleration `inverse_dynamics` takes: 6 (omega', v') with attitude, else 3 (a)."""
+        return 6 if self.has_attitude else 3
 
     def tracking_cost(self, x, x_d):  # pragma: no cover - interface
         raise NotImplementedError

@@ -59,6 +59,14 @@ class Particle(System):
     action_dim: ClassVar[int] = 3
     action_labels: ClassVar[tuple[str, ...]] = ("fx", "fy", "fz")
     state_size: ClassVar[int] = 6
+    has_attitude: ClassVar[bool] = False
+
+    def wrench(self, u):
+        """A force only (world frame = body frame: the point mass has no attitude)."""
+        return jnp.zeros(3, jnp.float32), jnp.asarray(u, jnp.float32)
+
+    def from_wrench(self, mu, f):
+        return f
 
     def step(self, x: PointMassState, u) -> PointMassState:
         """Exact zero-order-hold solution over dt: r += v dt + u dt^2 / 2m, v += u dt / m.

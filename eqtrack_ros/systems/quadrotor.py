@@ -60,6 +60,9 @@ class Quadrotor(RigidBody):
     action_dim: ClassVar[int] = 4
     action_labels: ClassVar[tuple[str, ...]] = ("rotor1", "rotor2", "rotor3", "rotor4")
     state_size: ClassVar[int] = 18
+    wrench_input: ClassVar[bool] = False  # rotor thrusts (cmd_rotor_thrusts), the wrench is for information
+    actuator_label: ClassVar[str] = "rotor"
+    flat_references: ClassVar[bool] = True  # underactuated: references by differential flatness
 
     @property
     def gravity(self) -> float:

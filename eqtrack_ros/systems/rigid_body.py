@@ -89,10 +89,6 @@ class RigidBody(System):
     def inertia(self):
         return as_array(self.profile.physical.inertia)
 
-    def wrench(self, u):  # pragma: no cover - interface
-        """Actuator command -> body wrench (mu [N·m], f [N])."""
-        raise NotImplementedError
-
     def twist_rate(self, R, w, v, mu, f):
         """(omega', v') from Euler's and Newton's equations in the body frame."""
         w_dot = self.angular_acceleration(w, mu)
