@@ -220,3 +220,37 @@ def test_node_modules_do_not_start_jax_at_import():
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
                           env=ros_env(EQTRACK_TIMER_SLACK_NS="1"))
     assert proc.returncode == 0, proc.stderr
+
+
+def test_a_failed_build_hands_back_the_nodes_it_had_created(ctx):
+    """run_nodes destroys what a failed build() created before rclpy.shutdown (_built_nodes finds them)."""
+    from rclpy.node import Node
+
+    from eqtrack_ros.ros import _built_nodes
+
+    class HalfBuilt(Node):
+        def __init__(self):
+            super().__init__("half_built", context=ctx)
+            self.inner = Node("inner", context=ctx)  # as the tracker holds its bag recorder
+            self.publisher = self.create_publisher(String, "chatter", RELIABLE)
+            raise ValueError("bad configuration")
+
+    def build():
+        return HalfBuilt()
+
+    with pytest.raises(ValueError) as info:
+        build()
+    nodes = _built_nodes(info.value)
+    assert sorted(n.get_name() for n in nodes) == ["half_built", "inner"]
+    assert _built_nodes(ValueError("raised outside any node")) == []
+    for node in nodes:
+        node.destroy_node()
+    # gone from the graph
+    probe = Node("probe", context=ctx)
+    try:
+        end = time.monotonic() + 10
+        while time.monotonic() < end and {"half_built", "inner"} & set(probe.get_node_names()):
+            time.sleep(0.1)
+        assert not {"half_built", "inner"} & set(probe.get_node_names())
+    finally:
+        probe.destroy_node()

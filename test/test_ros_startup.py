@@ -6,6 +6,7 @@ All cases start in parallel (each is a real `tracker` or `sim` process that exit
 import json
 import re
 import shutil
+import signal
 import subprocess
 import time
 
@@ -99,7 +100,15 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
     failures = []
     for name, proc in procs.items():
-        out, err = proc.communicate(timeout=240)
+        try:
+            out, err = proc.communicate(timeout=240)
+        except subprocess.TimeoutExpired:  # a hang: have it print every thread's stack (run_nodes), then kill it
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(2.0)
+            proc.kill()
+            out, err = proc.communicate()
+            failures.append(f"{name}: still running after 240 s; its stacks:\n{err[-6000:]}")
+            continue
         expect = CASES[name][1].format(d=policies)
         if proc.returncode != 2 or expect not in err or not _error_line(err, "tracker"):
             failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")

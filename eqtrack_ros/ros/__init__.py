@@ -163,6 +163,24 @@ def parameters_help(prog: str, parameters) -> str:
     return "\n".join(lines)
 
 
+def _built_nodes(exc) -> list:
+    """The rclpy nodes a failed build() had already created: the `self` of each frame of the traceback that is a
+    Node, and the Nodes it holds (the tracker's bag recorder), innermost first."""
+    from rclpy.node import Node
+
+    found, tb = [], exc.__traceback__
+    while tb is not None:
+        obj = tb.tb_frame.f_locals.get("self")
+        if isinstance(obj, Node):
+            found += [obj] + [v for v in vars(obj).values() if isinstance(v, Node)]
+        tb = tb.tb_next
+    unique = []
+    for node in reversed(found):
+        if all(node is not seen for seen in unique):
+            unique.append(node)
+    return unique
+
+
 def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,),
               parameters=None) -> int:
     """The main() of every node executable: init, build, spin, and always finalise and shut down.
@@ -176,10 +194,14 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     $EQTRACK_TIMER_SLACK_NS exits with code 2 before ROS starts, and so do ROS arguments rcl cannot parse
     (a missing or malformed --params-file, a -p rule without :=).
     """
+    import faulthandler
+    import signal
     import sys
 
     import rclpy
 
+    if hasattr(signal, "SIGUSR1"):  # `kill -USR1 PID` prints every thread's Python stack (a hung node's)
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     argv = list(sys.argv if args is None else args)
     own = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     if parameters is not None and ("-h" in own or "--help" in own):
@@ -204,6 +226,13 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
             built = build()
         except startup_errors as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr)
+            # destroy what the failed build had created before rclpy.shutdown: a node left to interpreter exit
+            # tears its DDS entities down in arbitrary order, where rclpy and DDS are known to hang
+            for node in _built_nodes(exc):
+                try:
+                    node.destroy_node()
+                except Exception:  # half-built: whatever cannot be destroyed is left to the shutdown
+                    pass
             return 2
         nodes = list(built) if isinstance(built, (list, tuple)) else [built]
         executor = make_executor()
