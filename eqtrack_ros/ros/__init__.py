@@ -2,6 +2,7 @@
 
 import contextlib
 import os
+import time
 
 
 def enable_compile_cache():
@@ -181,12 +182,48 @@ def _built_nodes(exc) -> list:
     return unique
 
 
+STARTUP_EXIT_GRACE_S = 10.0  # the most a failed start may spend destroying its nodes and shutting rclpy down
+
+
+def _exit_after_startup_error(exc):
+    """Destroy what the failed build had created, shut rclpy down, and end the process with code 2.
+
+    A node left to interpreter exit tears its DDS entities down in arbitrary order, where rclpy and DDS are known
+    to hang (a fresh-clone CI run once saw a tracker print its start-up error and not exit within 240 s). Nothing
+    of a failed start needs finalising, so the process ends with os._exit; a watchdog ends it the same way if
+    the teardown itself takes longer than STARTUP_EXIT_GRACE_S."""
+    import sys
+    import threading
+
+    import rclpy
+
+    def force():
+        time.sleep(STARTUP_EXIT_GRACE_S)
+        os._exit(2)
+
+    threading.Thread(target=force, daemon=True).start()
+    for node in _built_nodes(exc):
+        try:
+            node.destroy_node()
+        except Exception:  # half-built: whatever cannot be destroyed goes with the shutdown
+            pass
+    try:
+        if rclpy.ok():
+            rclpy.shutdown()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(2)
+
+
 def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,),
               parameters=None) -> int:
     """The main() of every node executable: init, build, spin, and always finalise and shut down.
 
     build() -> a node or a list of nodes (the first is the main one); an exception of `startup_errors`
-    while building is bad configuration: `prog: error: ...` on stderr and exit code 2. Spins them on
+    while building is bad configuration: `prog: error: ...` on stderr, the nodes it had created destroyed, rclpy
+    shut down, and the process exits with code 2 at once (os._exit: nothing is running that interpreter exit
+    would finalise, and DDS teardown there is where processes are known to hang). Spins them on
     make_executor() until SIGINT/SIGTERM (exit 0, see interrupted_by_signal_is_done), or until the future
     `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
     statistics), on every exit path. With `parameters` (the node's table), `-h`/`--help` before any
@@ -225,15 +262,8 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
         try:
             built = build()
         except startup_errors as exc:
-            print(f"{prog}: error: {exc}", file=sys.stderr)
-            # destroy what the failed build had created before rclpy.shutdown: a node left to interpreter exit
-            # tears its DDS entities down in arbitrary order, where rclpy and DDS are known to hang
-            for node in _built_nodes(exc):
-                try:
-                    node.destroy_node()
-                except Exception:  # half-built: whatever cannot be destroyed is left to the shutdown
-                    pass
-            return 2
+            print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
+            _exit_after_startup_error(exc)
         nodes = list(built) if isinstance(built, (list, tuple)) else [built]
         executor = make_executor()
         for node in nodes:
