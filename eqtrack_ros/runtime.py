@@ -510,7 +510,7 @@ class TrackerCore:
 
     def excuse(self, seconds: float) -> None:
         """Do not count `seconds` the caller spent unable to read odometry (adopting a reference: a few ms,
-        up to ~20 ms for a 10-minute one) as odometry staleness: the odometry that arrived meanwhile is
+        about 12 ms for 12 001 points) as odometry staleness: the odometry that arrived meanwhile is
         waiting in the queue, and a failsafe would answer none of it. The price: odometry that really
         stopped meanwhile reaches the failsafe up to `seconds` later."""
         if self._last_good_time is not None and seconds > 0:
