@@ -456,7 +456,7 @@ def check_feasibility(ref, duration: float | None = None, dt: float | None = Non
     time; a PackedReference needs `actions`).
 
     actions: a compiled `times (chunk,) -> u_d (chunk, m)` to use instead of ref.action, called on fixed-size
-    chunks of the grid (the tracker's: one compile per reference length bucket, not per reference)."""
+    chunks of the grid (the tracker's: compiled once, for references of any length)."""
     system = ref.system
     dt = system.dt if dt is None else dt
     if duration is None:
@@ -866,15 +866,18 @@ class PackedReference:
         return self.times[-1] - self.times[0]
 
     def index(self, t):
-        """The segment (first point's index) holding time t (float32 seconds; scalar or array)."""
-        i = np.searchsorted(self.times, np.asarray(t, np.float32), side="right") - 1
+        """The segment (first point's index) holding time t (float32 seconds; scalar or array), t clipped to the
+        span first as `derivatives` clips it (so points whose times coincide in float32 are skipped there too)."""
+        t = np.clip(np.asarray(t, np.float32), self.times[0], self.times[-1])
+        i = np.searchsorted(self.times, t, side="right") - 1
         return np.clip(i, 0, len(self) - 2)
 
     def window(self, t):
         """(2, WIDTH) for a scalar t, (n, 2, WIDTH) for times (n,): the points of t's segment."""
         if np.ndim(t) == 0:  # the control step's: bisect on floats and a view (1 us instead of 15 us)
             # float32 values compare the same as Python floats; the rule is index()'s
-            i = min(max(bisect.bisect_right(self._time_list, float(np.float32(t))) - 1, 0), len(self) - 2)
+            tc = min(max(float(np.float32(t)), self._time_list[0]), self._time_list[-1])  # NaN: the last segment, as searchsorted
+            i = min(max(bisect.bisect_right(self._time_list, tc) - 1, 0), len(self) - 2)
             return self.points[i:i + 2]
         i = self.index(t)
         return self.points[np.stack([i, i + 1], axis=-1)]

@@ -235,7 +235,7 @@ def compare(system, flight: RecordedFlight, recomputed) -> tuple[dict, dict]:
     if system.wrench_input:  # u is the wrench itself: torque and force, or a point mass's force alone
         u_names = WRENCH_CHANNELS if system.has_attitude else WRENCH_CHANNELS[3:]
     else:
-        u_names = tuple(f"{system.actuator_label}_{i}" for i in range(system.action_dim))
+        u_names = tuple(f"{system.actuator_label or 'actuator'}_{i}" for i in range(system.action_dim))
     rows = {"t": [], "rec_u": [], "new_u": [], "rec_w": [], "new_w": []}
     modes: dict[str, int] = {}
     unanswered_recorded = unanswered_new = 0

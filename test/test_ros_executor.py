@@ -254,3 +254,30 @@ def test_a_failed_build_hands_back_the_nodes_it_had_created(ctx):
         assert not {"half_built", "inner"} & set(probe.get_node_names())
     finally:
         probe.destroy_node()
+
+
+def test_a_node_failing_inside_another_is_found_through_the_exception_chain(ctx):
+    """The tracker re-raises its recorder's failure `from None`: the half-built recorder is still found."""
+    from rclpy.node import Node
+
+    from eqtrack_ros.ros import _built_nodes
+
+    class Inner(Node):
+        def __init__(self):
+            super().__init__("inner_recorder", context=ctx)
+            raise OSError("cannot create the bag")
+
+    class Outer(Node):
+        def __init__(self):
+            super().__init__("outer_tracker", context=ctx)
+            try:
+                self.recorder = Inner()
+            except OSError as exc:
+                raise ValueError(f"parameter 'log_bag': {exc}") from None
+
+    with pytest.raises(ValueError) as info:
+        Outer()
+    nodes = _built_nodes(info.value)
+    assert sorted(n.get_name() for n in nodes) == ["inner_recorder", "outer_tracker"]
+    for node in nodes:
+        node.destroy_node()

@@ -427,6 +427,24 @@ def test_reference_window_samples_exactly_like_the_whole_reference(setup, fresh)
         np.testing.assert_allclose(cmd.force, np.asarray(f, np.float64), rtol=1e-5, atol=1e-6)
 
 
+def test_reference_window_skips_points_whose_times_coincide_in_float32():
+    """Times distinct in float64 but equal in float32 (a late time_from_start): the window's segment is the one
+    the whole reference interpolates on at every t, before its start too (no zero-length segment, no NaN)."""
+    from eqtrack_ros.references import PackedReference, SampledReference
+
+    system = make_system("particle")
+    ref = SampledReference.from_arrays(system, [1e5, 1e5 + 1e-3, 1e5 + 2e-3, 1e5 + 0.5],
+                                       np.arange(12.0).reshape(4, 3))
+    packed = PackedReference(ref)
+    whole = jax.jit(lambda r, t: r.sample(t))
+    part = jax.jit(lambda w, t: PackedReference.unpack(system, w).sample(t))
+    for tau in np.array([99999.0, 1e5, 1e5 + 0.25, 1e5 + 0.5, 1e5 + 1.0, np.inf, -np.inf], np.float32):
+        got = jax.tree_util.tree_leaves(part(packed.window(tau), tau))
+        assert all(np.all(np.isfinite(g)) for g in got), tau
+        assert all(np.array_equal(w, g) for w, g in zip(jax.tree_util.tree_leaves(whole(ref, tau)), got)), tau
+        np.testing.assert_array_equal(packed.window(tau), packed.window(np.array([tau]))[0])
+
+
 def test_infeasible_reference_is_accepted_counted_and_described(setup, fresh):
     from eqtrack_ros.references import check_feasibility
 

@@ -2,7 +2,6 @@
 
 import contextlib
 import os
-import time
 
 
 def enable_compile_cache():
@@ -165,19 +164,24 @@ def parameters_help(prog: str, parameters) -> str:
 
 
 def _built_nodes(exc) -> list:
-    """The rclpy nodes a failed build() had already created: the `self` of each frame of the traceback that is a
-    Node, and the Nodes it holds (the tracker's bag recorder), innermost first."""
+    """The rclpy nodes a failed build() had already created: the `self` of each frame of the tracebacks of the
+    exception and of those it was raised from or while handling (a node's own failure re-raised by the node
+    that created it), and the Nodes those hold (the tracker's bag recorder); innermost first."""
     from rclpy.node import Node
 
-    found, tb = [], exc.__traceback__
-    while tb is not None:
-        obj = tb.tb_frame.f_locals.get("self")
-        if isinstance(obj, Node):
-            found += [obj] + [v for v in vars(obj).values() if isinstance(v, Node)]
-        tb = tb.tb_next
+    found, seen_exc = [], set()
+    while exc is not None and id(exc) not in seen_exc:
+        seen_exc.add(id(exc))
+        tb = exc.__traceback__
+        while tb is not None:
+            obj = tb.tb_frame.f_locals.get("self")
+            if isinstance(obj, Node):
+                found += [obj] + [v for v in vars(obj).values() if isinstance(v, Node)]
+            tb = tb.tb_next
+        exc = exc.__cause__ or exc.__context__
     unique = []
     for node in reversed(found):
-        if all(node is not seen for seen in unique):
+        if all(node is not other for other in unique):
             unique.append(node)
     return unique
 
@@ -190,29 +194,29 @@ def _exit_after_startup_error(exc):
 
     A node left to interpreter exit tears its DDS entities down in arbitrary order, where rclpy and DDS are known
     to hang (a fresh-clone CI run once saw a tracker print its start-up error and not exit within 240 s). Nothing
-    of a failed start needs finalising, so the process ends with os._exit; a watchdog ends it the same way if
-    the teardown itself takes longer than STARTUP_EXIT_GRACE_S."""
+    of a failed start needs finalising (no start-up error can follow an opened bag), so the process ends with
+    os._exit. If the teardown itself hangs, faulthandler's watchdog (a C thread: it needs no GIL) prints every
+    thread's stack after STARTUP_EXIT_GRACE_S and ends the process with code 1."""
+    import faulthandler
     import sys
-    import threading
 
     import rclpy
 
-    def force():
-        time.sleep(STARTUP_EXIT_GRACE_S)
-        os._exit(2)
-
-    threading.Thread(target=force, daemon=True).start()
-    for node in _built_nodes(exc):
-        try:
-            node.destroy_node()
-        except Exception:  # half-built: whatever cannot be destroyed goes with the shutdown
-            pass
+    faulthandler.dump_traceback_later(STARTUP_EXIT_GRACE_S, exit=True)
     try:
+        for node in _built_nodes(exc):
+            try:
+                node.destroy_node()
+            except Exception:  # half-built: whatever cannot be destroyed goes with the shutdown
+                pass
         if rclpy.ok():
             rclpy.shutdown()
     finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:  # a closed pipe: nothing more can be said there
+                pass
         os._exit(2)
 
 

@@ -96,7 +96,7 @@ class System:
     # of its name, so a new robot needs no edits there (README, "Adding a robot"):
     has_attitude: ClassVar[bool] = True  # False: a point mass (state r, v; no orientation, R = I on the wire)
     wrench_input: ClassVar[bool] = True  # u is a body wrench, sent on cmd_wrench; False: actuator values
-    actuator_label: ClassVar[str] = ""  # without wrench input: the layout label of cmd_<label>_thrusts ("rotor")
+    actuator_label: ClassVar[str] = ""  # without wrench input: the layout label on cmd_rotor_thrusts ("rotor")
     flat_references: ClassVar[bool] = False  # planned references come from flat outputs (position, yaw)
 
     # --- action box -------------------------------------------------------------------------
