@@ -9,6 +9,7 @@ import shutil
 import signal
 import subprocess
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -47,6 +48,29 @@ def _error_line(err: str, prog: str) -> bool:
     while lines and lines[0].startswith("[ERROR]") and "[rcl]" in lines[0]:
         lines.pop(0)
     return bool(lines) and lines[0].startswith(f"{prog}: error:")
+
+
+def _startup_failure(name, proc, err, expect, prog, watchdog) -> str | None:
+    """What is wrong with a process that should have refused its configuration, or None. Exit 2 with the
+    message; or exit 1 by run_nodes' watchdog when tearing the fresh DDS participant down hung (README, process
+    settings: the message is out first) - collected in `watchdog` and shown as a warning, not a failure."""
+    ok_message = expect in err and _error_line(err, prog)
+    from eqtrack_ros.ros import STARTUP_EXIT_GRACE_S
+
+    timeout = f"Timeout (0:00:{int(STARTUP_EXIT_GRACE_S):02d})!"  # faulthandler's header
+    if proc.returncode == 1 and timeout in err and ok_message:
+        watchdog.append(f"{name}: the DDS teardown hung; run_nodes' watchdog ended it after 10 s:\n{err[-3000:]}")
+        return None
+    if proc.returncode != 2 or not ok_message:
+        return f"{name}: rc={proc.returncode} stderr={err[-600:]!r}"
+    return None
+
+
+def _report(failures, watchdog):
+    for text in watchdog:
+        warnings.warn(text, RuntimeWarning, stacklevel=2)
+    failures = [f for f in failures if f]
+    assert not failures, "\n".join(failures)
 
 
 CASES = {
@@ -98,7 +122,7 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
                 args += ["-p", p]
         procs[name] = subprocess.Popen([str(BIN / "tracker"), "--ros-args", *args], env=env, text=True,
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
-    failures = []
+    failures, watchdog = [], []
     for name, proc in procs.items():
         try:
             out, err = proc.communicate(timeout=240)
@@ -109,10 +133,8 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
             out, err = proc.communicate()
             failures.append(f"{name}: still running after 240 s; its stacks:\n{err[-6000:]}")
             continue
-        expect = CASES[name][1].format(d=policies)
-        if proc.returncode != 2 or expect not in err or not _error_line(err, "tracker"):
-            failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
-    assert not failures, "\n".join(failures)
+        failures.append(_startup_failure(name, proc, err, CASES[name][1].format(d=policies), "tracker", watchdog))
+    _report(failures, watchdog)
 
 
 # Bad sim parameters: checked in SimNode.__init__ (check_parameters), before anything is simulated. Every rule
@@ -186,7 +208,7 @@ def test_bad_sim_parameters_exit_2_with_message():
             args += [p] if p.startswith("--") or (args and args[-1] == "--params-file") else ["-p", p]
         procs[name] = subprocess.Popen([str(BIN / "sim"), "--ros-args", *args], env=env, text=True,
                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
-    failures = []
+    failures, watchdog = [], []
     deadline = time.monotonic() + 120  # shared: a case that is not rejected waits for a reference forever
     for name, proc in procs.items():
         try:
@@ -194,10 +216,8 @@ def test_bad_sim_parameters_exit_2_with_message():
         except subprocess.TimeoutExpired:  # it started: the parameter was not rejected
             proc.kill()
             out, err = proc.communicate()
-        expect = SIM_CASES[name][1]
-        if proc.returncode != 2 or expect not in err or not _error_line(err, "sim"):
-            failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
-    assert not failures, "\n".join(failures)
+        failures.append(_startup_failure(name, proc, err, SIM_CASES[name][1], "sim", watchdog))
+    _report(failures, watchdog)
 
 
 # the reference publisher: out-of-range values are errors, not silently the defaults
@@ -217,16 +237,15 @@ def test_bad_reference_parameters_exit_2_with_message():
                                     env=env, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     stdin=subprocess.DEVNULL)
              for name, (params, _) in REFERENCE_CASES.items()}
-    failures = []
+    failures, watchdog = [], []
     for name, proc in procs.items():
         try:
             _, err = proc.communicate(timeout=120)
         except subprocess.TimeoutExpired:  # it published and kept running: the value was accepted
             proc.kill()
             _, err = proc.communicate()
-        if proc.returncode != 2 or REFERENCE_CASES[name][1] not in err or not _error_line(err, "reference"):
-            failures.append(f"{name}: rc={proc.returncode} stderr={err[-600:]!r}")
-    assert not failures, "\n".join(failures)
+        failures.append(_startup_failure(name, proc, err, REFERENCE_CASES[name][1], "reference", watchdog))
+    _report(failures, watchdog)
 
 
 def test_node_help_lists_every_parameter():

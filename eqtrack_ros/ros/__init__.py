@@ -192,11 +192,15 @@ STARTUP_EXIT_GRACE_S = 10.0  # the most a failed start may spend destroying its 
 def _exit_after_startup_error(exc):
     """Destroy what the failed build had created, shut rclpy down, and end the process with code 2.
 
-    A node left to interpreter exit tears its DDS entities down in arbitrary order, where rclpy and DDS are known
-    to hang (a fresh-clone CI run once saw a tracker print its start-up error and not exit within 240 s). Nothing
-    of a failed start needs finalising (no start-up error can follow an opened bag), so the process ends with
-    os._exit. If the teardown itself hangs, faulthandler's watchdog (a C thread: it needs no GIL) prints every
-    thread's stack after STARTUP_EXIT_GRACE_S and ends the process with code 1."""
+    Tearing the fresh DDS participant down can spin forever: a fresh-clone CI run had a tracker, started with 21
+    others, print its error and then spin at 100 % CPU for over 45 minutes (gdb: rcl_node_fini ->
+    rmw_fastrtps_shared_cpp::destroy_participant -> Fast DDS DomainParticipant::set_listener), reached when the
+    exception holding the half-built node was freed. So the teardown runs under faulthandler's watchdog (a C
+    thread: it needs no GIL, which the spinning call holds): after STARTUP_EXIT_GRACE_S it prints every thread's
+    stack and ends the process with code 1. Skipping the teardown (os._exit at once) is not the answer: each such
+    exit left its Fast DDS shared-memory segments in /dev/shm (measured: 340 files, ≈ 55 MB after 88 such
+    starts). Nothing of a failed start needs finalising (no start-up error can follow an opened bag), so after
+    the teardown the process ends with os._exit(2)."""
     import faulthandler
     import sys
 
