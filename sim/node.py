@@ -412,20 +412,13 @@ class SimNode(Node):
 
 
 def actuator_wrench_map(system):
-    """u -> (mu, f) concatenated, in numpy, as System.wrench computes it: a matrix when the map is affine (rotor
-    thrusts: checked on random commands), else the jitted function (one call per buffered message)."""
+    """u -> (mu, f) concatenated, in numpy: System.wrench itself, jitted once (≈ 9 µs a call; lockstep pairing
+    makes one per buffered actuator message)."""
     import jax
     import jax.numpy as jnp
 
-    m = system.action_dim
     exact = jax.jit(lambda u: jnp.concatenate(system.wrench(u)))
-    offset = np.asarray(exact(jnp.zeros(m, jnp.float32)), np.float64)
-    A = np.asarray(jax.vmap(exact)(jnp.eye(m, dtype=jnp.float32)), np.float64).T - offset[:, None]
-    probe = np.random.default_rng(0).uniform(np.asarray(system.u_lower), np.asarray(system.u_upper), (8, m))
-    if np.allclose(probe @ A.T + offset, np.asarray(jax.vmap(exact)(jnp.asarray(probe, jnp.float32))),
-                   atol=1e-5, rtol=1e-5):
-        return lambda u: A @ u + offset
-    return lambda u: np.asarray(exact(jnp.asarray(u, jnp.float32)), np.float64)
+    return lambda u: np.asarray(exact(np.asarray(u, np.float32)), np.float64)
 
 
 def main(args=None):
