@@ -56,6 +56,7 @@ class Controller:
     # evaluation) starts it with memory_init(s) and carries memory_update(s, u) to the next control step.
     memory_init: Callable[[Any], Any] | None = None  # TrackingState -> memory
     memory_update: Callable[[Any, Any], Any] | None = None  # (TrackingState with memory, u) -> next memory
+    digest: str = ""  # a learned policy's weights digest (Policy.digest): which file flew, for an offline replay
 
     def __call__(self, s):
         return self.command(s)

@@ -19,7 +19,28 @@ import numpy as np
 from .bags.flight import WRENCH_CHANNELS, RecordedFlight, load_flight
 from .bags.reader import BagError, open_bag
 from .config import ConfigError
-from .policy import default_policy_path
+from .policy import default_policy_path, deployed_default, load_policy, shipped_policy_files
+
+
+def shipped_policy_with_digest(system_name: str, variant: str, digest: str):
+    """The shipped policy file of `variant` whose weights digest (Policy.digest) is `digest`, or None: the
+    deployed default and the variant's best-seed file first, then its shipped seeds."""
+    candidates = []
+    deployed = deployed_default(system_name)
+    if deployed is not None and deployed.variant == variant:
+        candidates.append(deployed.policy_path)
+    candidates += shipped_policy_files(system_name, variant)
+    seen = set()
+    for path in candidates:
+        if path in seen:
+            continue
+        seen.add(path)
+        try:
+            if load_policy(path).digest == digest:
+                return path
+        except ConfigError:
+            continue  # a broken or foreign file is not the one that flew
+    return None
 
 
 def flight_controller(flight: RecordedFlight, policy: str = "", controller: str = ""):
@@ -38,6 +59,14 @@ def flight_controller(flight: RecordedFlight, policy: str = "", controller: str 
                        f"pass --policy FILE or --controller NAME")
     if name.startswith("policy:"):
         variant = name.split("/", 1)[1] if "/" in name else ""
+        if flight.policy_digest and not controller:  # the very file that flew, among the shipped ones
+            path = shipped_policy_with_digest(flight.system_name, variant, flight.policy_digest)
+            if path is None:
+                raise BagError(f"{flight.bag.path}: the flight's policy ({name}, weights digest "
+                               f"{flight.policy_digest}) is none of the shipped policies of {flight.system_name}; "
+                               f"pass the file that flew with --policy FILE")
+            system, ctrl = make_tracker_controller(flight.system_name, "policy", policy=str(path))
+            return system, ctrl, f"{ctrl.name} (shipped {path}, the file that flew)"
         system, ctrl = make_tracker_controller(flight.system_name, "policy", variant=variant)
         return system, ctrl, f"{ctrl.name} (shipped {default_policy_path(flight.system_name, variant)})"
     system, ctrl = make_tracker_controller(flight.system_name, name)

@@ -19,6 +19,7 @@ the Gaussian mean: `mean_action(obs)` (jax-traceable, vmappable, jit once) or `a
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -229,6 +230,17 @@ class Policy:
         return int(self.obs_mean.shape[0])
 
     @property
+    def digest(self) -> str:
+        """sha256 (16 hex) of the weights as they run (float32 layers, log_std, normalisation): the same for two
+        files that fly identically, whatever their names or zip metadata. The tracker reports it in its
+        diagnostics (`policy_digest`), so that an offline replay finds the file that flew."""
+        h = hashlib.sha256()
+        for a in [x for wb in self.layers for x in wb] + [self.log_std, self.obs_mean, self.obs_var]:
+            h.update(str(a.shape).encode())
+            h.update(np.ascontiguousarray(a, dtype=RUN_DTYPE).tobytes())
+        return h.hexdigest()[:16]
+
+    @property
     def action_size(self) -> int:
         return int(self.log_std.shape[0])
 
@@ -266,8 +278,9 @@ class Policy:
 
             return Controller(name=f"policy:{variant.key}", system=system, command=command,
                               memory_init=lambda s: robust.memory_init(system, variant, s),
-                              memory_update=lambda s, u: robust.memory_update(system, variant, s, u))
-        return Controller(name=f"policy:{variant.key}", system=system, command=command)
+                              memory_update=lambda s, u: robust.memory_update(system, variant, s, u),
+                              digest=self.digest)
+        return Controller(name=f"policy:{variant.key}", system=system, command=command, digest=self.digest)
 
 
 def _read_json(path: Path) -> dict:
@@ -489,21 +502,96 @@ def _share_policy_dir() -> Path | None:
         return None
 
 
+DEPLOYED_FILE = "deployed.json"  # policies/<system>/deployed.json: the tracker's default policy (select-default)
+DEPLOYED_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Deployed:
+    """policies/<system>/deployed.json: the shipped policy a tracker flies when no variant or file is given,
+    written by `eqtrack select-default` (the best policy on a plant set; evaluation/deployment.py)."""
+
+    system: str
+    variant: str
+    policy: str  # relative to the file's directory
+    plant: str
+    path: Path  # of deployed.json
+
+    @property
+    def policy_path(self) -> Path:
+        return self.path.parent / self.policy
+
+
+def read_deployed(path, system_name: str | None = None) -> Deployed:
+    """Parse a deployed.json; PolicyError naming the file for anything malformed (never a silent fallback:
+    a tracker must not fly another policy than the one the file names)."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PolicyError(f"{path}: cannot read the deployed-default file: {exc}") from None
+    if not isinstance(d, dict) or d.get("format_version") != DEPLOYED_FORMAT:
+        raise PolicyError(f"{path}: not a deployed-default file of format_version {DEPLOYED_FORMAT}")
+    for key in ("system", "variant", "policy", "plant"):
+        if not isinstance(d.get(key), str) or not d[key]:
+            raise PolicyError(f"{path}: field '{key}' missing or not a string")
+    if system_name is not None and d["system"] != system_name:
+        raise PolicyError(f"{path}: names system '{d['system']}', expected '{system_name}'")
+    rel = Path(d["policy"])
+    if rel.is_absolute() or ".." in rel.parts or rel.suffix != ".json":
+        raise PolicyError(f"{path}: 'policy' must be a .json path inside {path.parent}, got '{d['policy']}'")
+    out = Deployed(d["system"], d["variant"], d["policy"], d["plant"], path)
+    if not out.policy_path.is_file():
+        raise PolicyError(f"{path}: the deployed policy {out.policy_path} does not exist")
+    return out
+
+
+def _policy_dirs() -> list[Path]:
+    """Where shipped policies are looked up: the source tree first, then the colcon share directory."""
+    share = _share_policy_dir()
+    return [SOURCE_POLICY_DIR] + ([share] if share is not None else [])
+
+
+def shipped_policy_files(system_name: str, variant: str) -> list[Path]:
+    """Every shipped file of (system, variant): policies/<system>/<variant>.json, then <variant>/seed_*.json,
+    in each policy directory (source tree, share)."""
+    out = []
+    for d in _policy_dirs():
+        best = d / system_name / f"{variant}.json"
+        if best.is_file():
+            out.append(best)
+        out += sorted((d / system_name / variant).glob("seed_*.json"))
+    return out
+
+
+def deployed_default(system_name: str) -> Deployed | None:
+    """The system's deployed default (the first policies/<system>/deployed.json found), or None."""
+    for d in _policy_dirs():
+        f = d / system_name / DEPLOYED_FILE
+        if f.is_file():
+            return read_deployed(f, system_name)
+    return None
+
+
 def default_policy_path(system_name: str, variant: str | None = None) -> Path:
-    """policies/<system>/<variant>.json (default variant: the full reduction), source tree first,
-    then the colcon share directory; returns the source-tree path when neither has it."""
+    """The shipped policy for (system, variant), source tree first, then the colcon share directory.
+
+    variant None: the deployed default (policies/<system>/deployed.json, `eqtrack select-default`), or the
+    full reduction's policies/<system>/<full reduction>.json when the system has none. A named variant:
+    policies/<system>/<variant>.json (its best training seed). Returns the source-tree path when no
+    directory has the file."""
     # lazy: imports jax (start-up time of this module)
     from .variants import full_reduction, full_reductions
 
     if variant is None:
         if system_name not in full_reductions():
             raise PolicyError(f"unknown system '{system_name}'; known systems: {sorted(full_reductions())}")
+        deployed = deployed_default(system_name)
+        if deployed is not None:
+            return deployed.policy_path
         variant = full_reduction(system_name)
     rel = Path(system_name) / f"{variant}.json"
-    candidates = [SOURCE_POLICY_DIR / rel]
-    share = _share_policy_dir()
-    if share is not None:
-        candidates.append(share / rel)
+    candidates = [d / rel for d in _policy_dirs()]
     for c in candidates:
         if c.is_file():
             return c

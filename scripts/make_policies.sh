@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the shipped policies/ (all 8 variants), their learning curves and one Fig. 1 panel
-# per system, with `eqtrack train --all-variants` (same config and seeds for every variant).
+# per system, with `eqtrack train --all-variants` (same config and seeds for every variant); then the robust
+# variants (10 seeds each) and each system's deployed default (`eqtrack select-default`).
 #   make policies            # or: bash scripts/make_policies.sh
 # Override with SEEDS=... (default 10; or PARTICLE_SEEDS=..., ASTROBEE_SEEDS=..., QUADROTOR_SEEDS=...), PARTICLE_STEPS=..., ASTROBEE_STEPS=..., QUADROTOR_STEPS=..., RUNS=...
 # Ships policies/<system>/<variant>.{npz,json} (the best seed over all runs, by final training return: the tracker default) and
@@ -71,5 +72,35 @@ for system in $SYSTEMS; do
     cp "$RUNS/$system/fig1_$system.png" "policies/$system/fig1_$system.png"
     cp "$RUNS/$system/summary.json" "policies/$system/summary.json"
   fi
+done
+# Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each, trained together (vmapped) on the
+# system's recipe with a longer budget (the randomised MDP is harder; the curves still rose at the nominal one).
+# ROBUST_SPLIT gives the seeds per process in order: the quadrotor's seed 0 was trained alone and seeds 1-9
+# together, and the shipped files are reproduced only with the same split. ROBUST=0 skips them.
+declare -A ROBUST_VARIANT=([particle]=tr3_robust [astrobee]=se3_robust [quadrotor]=se2xr_robust)
+declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
+                         [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
+declare -A ROBUST_SPLIT=([particle]="10" [astrobee]="10" [quadrotor]="1 9")
+if [ "${ROBUST:-1}" = 1 ]; then
+  for system in $SYSTEMS; do
+    variant=${ROBUST_VARIANT[$system]}
+    first=0
+    runs=()
+    for n in ${ROBUST_SPLIT[$system]}; do
+      run="$RUNS/robust/${system}_${variant}_s$first-$((first + n - 1))"
+      if [ ! -f "$run/run.json" ]; then  # a finished run is reused (delete $RUNS/robust to retrain)
+        "$EQTRACK" train --system "$system" --variant "$variant" --seeds "$n" --first-seed "$first" \
+          --steps "${ROBUST_STEPS[$system]}" --out "$run" --overwrite --quiet
+      fi
+      runs+=("$run")
+      first=$((first + n))
+    done
+    "${PYTHON:-.venv/bin/python}" scripts/merge_variant_runs.py "policies/$system" "${runs[@]}"
+  done
+fi
+# The tracker's default per system: the best shipped policy (full reduction or robust, every seed) on the
+# `realistic` plant, with the evaluate protocol (policies/<system>/deployed.json; evaluation/deployment.py).
+for system in $SYSTEMS; do
+  "$EQTRACK" select-default --system "$system" --quiet
 done
 echo "policies/ updated"

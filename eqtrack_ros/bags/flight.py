@@ -25,6 +25,7 @@ class RecordedFlight:
     namespace: str
     system_name: str  # '' when a lenient read could not tell
     controller_name: str  # from the tracker's diagnostics ('' when none were recorded)
+    policy_digest: str = ""  # the flown policy's weights digest (Policy.digest), from the diagnostics; '' if none
     odometry: list = field(default_factory=list)  # tracker.inputs.Odometry
     odometry_log_ns: list = field(default_factory=list)
     references: list = field(default_factory=list)  # tracker.inputs.ReferenceTrajectory, in the order received
@@ -120,6 +121,7 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", s
                 if st.hardware_id:
                     hardware.add(st.hardware_id)
                 flight.controller_name = values.get("controller", flight.controller_name)
+                flight.policy_digest = values.get("policy_digest", flight.policy_digest)
     if not flight.system_name and len(hardware) == 1:
         flight.system_name = hardware.pop()
     if not strict:

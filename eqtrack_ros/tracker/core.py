@@ -541,6 +541,8 @@ class TrackerCore:
             "last_reference_error": self._last_reference_error,
             "time_resets": c.time_resets,
         }
+        if self.controller.digest:  # which policy file flew (offline replay finds it by this)
+            out["policy_digest"] = self.controller.digest
         if self.has_memory:
             out["memory_resets"] = c.memory_resets
             out["reference_outside_envelope"] = c.outside_envelope
@@ -554,16 +556,20 @@ class TrackerCore:
 
 
 def policy_path(system_name: str, variant: str = "", policy: str = "") -> str:
-    """The policy file the tracker loads: `policy`, or the shipped one for (system, variant)."""
-    return policy or str(default_policy_path(system_name, get_variant(system_name, variant or None).name))
+    """The policy file the tracker loads: `policy`, or the shipped one for (system, variant); with neither, the
+    system's deployed default (policies/<system>/deployed.json, else its full reduction)."""
+    if policy:
+        return policy
+    return str(default_policy_path(system_name, get_variant(system_name, variant).name if variant else None))
 
 
 def make_tracker_controller(system_name: str, controller: str = "policy", variant: str = "", policy: str = ""):
     """(system, Controller) from the tracker's parameters; raises ConfigError naming the problem.
 
-    controller 'policy' loads `policy` (default: the shipped policies/<system>/<variant>.json, variant
-    defaulting to the full reduction) and checks it was trained for this system, profile and variant;
-    any other name is an analytic baseline from controllers.py.
+    controller 'policy' loads `policy` (default: the shipped policies/<system>/<variant>.json; with no variant
+    either, the system's deployed default, policies/<system>/deployed.json, else its full reduction) and checks it
+    was trained for this system, profile and (when one is named) variant; any other name is an analytic baseline
+    from controllers.py.
     """
     system = make_system(system_name)  # ConfigError for an unknown system
     if controller != "policy":
@@ -575,9 +581,9 @@ def make_tracker_controller(system_name: str, controller: str = "policy", varian
             raise ConfigError(f"analytic controllers are not available: {exc}") from None
         return system, make_controller(system, controller)
 
-    want = get_variant(system_name, variant or None)  # ConfigError for an unknown variant
+    want = get_variant(system_name, variant) if variant else None  # ConfigError for an unknown variant
     path = policy_path(system_name, variant, policy)
     loaded = load_policy(path, system)  # PolicyError: missing/corrupt/other system or profile
-    if loaded.variant.name != want.name and (variant or not policy):
+    if want is not None and loaded.variant.name != want.name:
         raise ConfigError(f"{loaded.path}: policy is for variant '{loaded.variant.name}', requested '{want.name}'")
     return system, loaded.controller(system)

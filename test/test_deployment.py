@@ -1,0 +1,174 @@
+"""The deployed default (issue 15 §3): `eqtrack select-default` ranks every shipped policy of the candidate
+variants on a plant set and writes policies/<system>/deployed.json; the tracker, `default_policy_path` and an
+offline replay use it; a flight's policy is found again by its weights digest."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+import eqtrack_ros.policy as policy_mod
+from eqtrack_ros.cli import main as eqtrack
+from eqtrack_ros.config import ConfigError
+from eqtrack_ros.evaluation import deployment
+from eqtrack_ros.policy import (DEPLOYED_FILE, SOURCE_POLICY_DIR, PolicyError, default_policy_path, load_policy,
+                                read_deployed)
+from eqtrack_ros.variants import full_reduction, get_variant
+
+from registry_testing import SYSTEM_NAMES
+
+
+def _row(policy, diverged, settled, full, variant="v"):
+    return {"variant": variant, "policy": policy, "diverged": diverged, "rollouts": 20,
+            "rms_position_cm": full, "rms_settled_position_cm": settled}
+
+
+def test_ranking_rule_divergence_first_then_settled_then_full_horizon():
+    rows = [_row("a", 1, 0.1, 1.0), _row("b", 0, 2.0, 3.0), _row("c", 0, 1.0, 9.0), _row("d", 0, 1.0, 4.0),
+            _row("e", 0, None, 0.5), _row("f", 0, math.nan, 0.1)]
+    assert deployment.select(rows)["policy"] == "d"
+    order = [r["policy"] for r in sorted(rows, key=deployment.rank_key)]
+    assert order == ["d", "c", "b", "f", "e", "a"]  # non-finite settled RMS after every finite one, then by full RMS
+    with pytest.raises(ConfigError):
+        deployment.select([])
+
+
+@pytest.fixture
+def policy_dir(tmp_path, monkeypatch):
+    """A private policies/ tree (source dir patched, no share dir) holding two seeds of particle tr3xr3 and r3."""
+    root = tmp_path / "policies"
+    for variant in ("tr3xr3", "r3"):
+        d = root / "particle" / variant
+        d.mkdir(parents=True)
+        for k in (0, 1):
+            for ext in (".json", ".npz"):
+                shutil.copyfile(SOURCE_POLICY_DIR / "particle" / variant / f"seed_{k}{ext}", d / f"seed_{k}{ext}")
+        for ext in (".json", ".npz"):
+            shutil.copyfile(SOURCE_POLICY_DIR / "particle" / f"{variant}{ext}", root / "particle" / f"{variant}{ext}")
+    monkeypatch.setattr(policy_mod, "SOURCE_POLICY_DIR", root)
+    monkeypatch.setattr(policy_mod, "_share_policy_dir", lambda: None)
+    return root
+
+
+def test_select_default_writes_the_best_candidate_and_the_tracker_flies_it(policy_dir, capsys):
+    from eqtrack_ros.tracker.core import make_tracker_controller
+
+    # without deployed.json the default is the full reduction's best-seed file
+    assert default_policy_path("particle") == policy_dir / "particle" / "tr3xr3.json"
+    rc = eqtrack(["select-default", "--system", "particle", "--variant", "tr3xr3", "--variant", "r3",
+                  "--policies", str(policy_dir), "--plant", "realistic", "--trajectories", "2", "--duration", "12",
+                  "--quiet"])
+    assert rc == 0
+    doc = json.loads((policy_dir / "particle" / DEPLOYED_FILE).read_text())
+    assert len(doc["candidates"]) == 4 and doc["plant"] == "realistic"
+    assert {c["policy"] for c in doc["candidates"]} == {f"{v}/seed_{k}.json" for v in ("tr3xr3", "r3") for k in (0, 1)}
+    best = min(doc["candidates"], key=deployment.rank_key)
+    assert doc["policy"] == best["policy"] and doc["variant"] == best["variant"] == doc["selected"]["variant"]
+    assert all(c["rollouts"] == 2 and c["rms_position_cm"] > 0 for c in doc["candidates"])
+    assert doc["command"].startswith("eqtrack select-default --system particle --variant tr3xr3 --variant r3")
+    # the candidates' numbers are those of `eqtrack evaluate`'s protocol for that one file
+    from eqtrack_ros.evaluation import protocol
+    from eqtrack_ros.systems import make_system
+    ev = protocol.evaluate_policies(make_system("particle"), [policy_dir / "particle" / best["policy"]], 2, 12.0,
+                                    plant="realistic")
+    assert ev.seed_rms(True)["position_cm"][0] == pytest.approx(best["rms_settled_position_cm"], rel=1e-6)
+
+    deployed = policy_dir / "particle" / best["policy"]
+    assert default_policy_path("particle") == deployed
+    _, ctrl = make_tracker_controller("particle")  # no variant, no policy: the deployed default
+    assert ctrl.digest == load_policy(deployed).digest and ctrl.name == f"policy:particle/{best['variant']}"
+    _, ctrl = make_tracker_controller("particle", variant="r3")  # a named variant: its best-seed file
+    assert ctrl.digest == load_policy(policy_dir / "particle" / "r3.json").digest
+    assert f"best on 'realistic': {best['policy']}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content, words", [
+    ("{not json", "cannot read"),
+    ('{"format_version": 1, "system": "particle", "variant": "tr3xr3", "plant": "realistic"}', "'policy'"),
+    ('{"format_version": 1, "system": "astrobee", "variant": "se3", "policy": "tr3xr3.json", "plant": "r"}',
+     "expected 'particle'"),
+    ('{"format_version": 1, "system": "particle", "variant": "tr3xr3", "policy": "../x.json", "plant": "r"}',
+     "inside"),
+    ('{"format_version": 1, "system": "particle", "variant": "tr3xr3", "policy": "nope.json", "plant": "r"}',
+     "does not exist"),
+    ('{"format_version": 7, "system": "particle", "variant": "tr3xr3", "policy": "tr3xr3.json", "plant": "r"}',
+     "format_version"),
+])
+def test_a_broken_deployed_file_is_an_error_never_a_silent_fallback(policy_dir, content, words):
+    from eqtrack_ros.tracker.core import make_tracker_controller
+
+    (policy_dir / "particle" / DEPLOYED_FILE).write_text(content)
+    with pytest.raises(PolicyError, match=words):
+        default_policy_path("particle")
+    with pytest.raises(ConfigError, match=words):
+        make_tracker_controller("particle")
+
+
+def test_select_default_refuses_unknown_plants_and_variants(policy_dir, capsys):
+    assert eqtrack(["select-default", "--system", "particle", "--plant", "nosuchplant", "--policies",
+                    str(policy_dir)]) == 2
+    assert "unknown plant set 'nosuchplant'" in capsys.readouterr().err
+    assert eqtrack(["select-default", "--system", "particle", "--variant", "se3", "--policies",
+                    str(policy_dir), "--trajectories", "1", "--duration", "1"]) == 2
+    assert "no shipped policy files for particle/se3" in capsys.readouterr().err
+    assert not (policy_dir / "particle" / DEPLOYED_FILE).exists()
+
+
+@pytest.mark.parametrize("system", SYSTEM_NAMES)
+def test_shipped_deployed_defaults_are_consistent(system):
+    """Each system's shipped deployed.json names an existing policy of its variant, chosen by the rule from the
+    candidates it records (every shipped seed of the full reduction and of any shipped robust variant)."""
+    path = SOURCE_POLICY_DIR / system / DEPLOYED_FILE
+    assert path.is_file(), f"{path}: run `eqtrack select-default --system {system}`"
+    d = read_deployed(path, system)
+    doc = json.loads(path.read_text())
+    assert doc["plant"] == "realistic" and doc["protocol"]["duration_s"] == 100.0
+    assert doc["selected"] == min(doc["candidates"], key=deployment.rank_key)
+    assert doc["policy"] == doc["selected"]["policy"]
+    assert load_policy(d.policy_path).variant.name == d.variant
+    candidates = {c["policy"] for c in doc["candidates"]}
+    for variant in deployment.default_candidates(system):
+        for f in deployment.candidate_files(system, variant):
+            assert f.relative_to(SOURCE_POLICY_DIR / system).as_posix() in candidates
+    assert all(c["rollouts"] == 20 for c in doc["candidates"])
+    assert default_policy_path(system) == d.policy_path
+
+
+def test_quadrotor_default_is_the_robust_policy_and_evaluation_keeps_the_full_reduction():
+    from eqtrack_ros.tracker.core import make_tracker_controller
+
+    from eqtrack_ros.systems import make_system
+    from eqtrack_ros.tracker.core import TrackerCore
+
+    system, ctrl = make_tracker_controller("quadrotor")
+    assert ctrl.name == "policy:quadrotor/se2xr_robust" and ctrl.memory_init is not None
+    core = TrackerCore(system, ctrl, warm_feasibility=False)
+    assert core.status()["policy_digest"] == load_policy(default_policy_path("quadrotor")).digest
+    assert full_reduction("quadrotor") == "se2xr" and get_variant("quadrotor").name == "se2xr"  # Table I's
+    assert default_policy_path("quadrotor", "se2xr") == SOURCE_POLICY_DIR / "quadrotor" / "se2xr.json"
+
+
+def test_offline_replay_finds_the_file_that_flew_by_its_digest():
+    from eqtrack_ros.bags.reader import BagError
+    from eqtrack_ros.offline_replay import flight_controller, shipped_policy_with_digest
+
+    seed = SOURCE_POLICY_DIR / "quadrotor" / "se2xr_robust" / "seed_3.json"
+    digest = load_policy(seed).digest
+    assert digest != load_policy(SOURCE_POLICY_DIR / "quadrotor" / "se2xr_robust.json").digest
+    assert shipped_policy_with_digest("quadrotor", "se2xr_robust", digest) == seed
+    assert shipped_policy_with_digest("quadrotor", "se2xr_robust", "0" * 16) is None
+    flight = SimpleNamespace(system_name="quadrotor", controller_name="policy:quadrotor/se2xr_robust",
+                             policy_digest=digest, bag=SimpleNamespace(path=Path("x.mcap")))
+    _, ctrl, text = flight_controller(flight)
+    assert ctrl.digest == digest and "seed_3.json" in text
+    flight.policy_digest = "f" * 16
+    with pytest.raises(BagError, match="none of the shipped policies"):
+        flight_controller(flight)
+    flight.policy_digest = ""  # an older bag: the variant's shipped best-seed file, as before
+    _, ctrl, _ = flight_controller(flight)
+    assert ctrl.digest == load_policy(SOURCE_POLICY_DIR / "quadrotor" / "se2xr_robust.json").digest
