@@ -95,6 +95,12 @@ DEFAULT_GAINS: dict[tuple[str, str], Gains] = {
     ("particle", "pd"): Gains(omega_p=2.0, zeta_p=1.0),
     ("astrobee", "geometric"): Gains(omega_p=1.2, zeta_p=1.0, omega_R=2.0**0.5, zeta_R=0.5**0.5),
     ("quadrotor", "geometric"): Gains(omega_p=4.0, zeta_p=0.7, omega_R=20.0 * 2.0**0.5, zeta_R=0.5**0.5),
+    # The same law re-tuned on the `realistic` plant (plants/sets/realistic.yaml: 25 ms motor lag and one period
+    # of command delay, on which the gains above diverge on every reference): `bench/tune_controllers.py --system
+    # quadrotor --plant realistic --grid-scale 0.25 0.5 1` (tuning seed 1000; BENCHMARKS.md "Robustness"). The
+    # fair analytic baseline on that plant. (Astrobee's and the particle's gains, re-tuned there, come out
+    # within the rule's tolerance of the ones above, so they have no second set.)
+    ("quadrotor", "geometric_realistic"): Gains(omega_p=4.0, zeta_p=1.0, omega_R=12.0, zeta_R=1.0),
 }
 
 
@@ -194,6 +200,12 @@ def quadrotor_geometric(system: System, gains: Gains | None = None) -> Controlle
     return Controller(name="geometric", system=system, command=command)
 
 
+def quadrotor_geometric_realistic(system: System, gains: Gains | None = None) -> Controller:
+    """quadrotor_geometric with the gains tuned on the `realistic` plant (DEFAULT_GAINS)."""
+    c = quadrotor_geometric(system, gains or DEFAULT_GAINS[("quadrotor", "geometric_realistic")])
+    return Controller(name="geometric_realistic", system=system, command=c.command)
+
+
 def allocate(system, thrust, mu):
     """Rotor thrusts for (thrust [N], mu [N·m]) with priorities thrust > roll/pitch > yaw under the limits."""
     lo, hi = system.u_lower, system.u_upper
@@ -210,12 +222,13 @@ def allocate(system, thrust, mu):
 _REGISTRY = {
     "particle": {"pd": particle_pd},
     "astrobee": {"geometric": astrobee_geometric},
-    "quadrotor": {"geometric": quadrotor_geometric},
+    "quadrotor": {"geometric": quadrotor_geometric, "geometric_realistic": quadrotor_geometric_realistic},
 }
 
 
 def controller_names(system: System | str) -> list[str]:
-    """Analytic controllers available for a system."""
+    """Analytic controllers available for a system; the first is the system's analytic controller (Table I, the
+    default of `eqtrack robustness`), the others re-tuned versions of it (for model-mismatch plants)."""
     name = system if isinstance(system, str) else system.name
     return list(_REGISTRY.get(name, {}))
 

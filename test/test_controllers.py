@@ -41,7 +41,7 @@ def test_controller_tracks_within_bound(run):
 
 def test_registry():
     assert C.controller_names("particle") == ["pd"]
-    assert C.controller_names(make_system("quadrotor")) == ["geometric"]
+    assert C.controller_names(make_system("quadrotor")) == ["geometric", "geometric_realistic"]
     assert C.make_controller(make_system("astrobee")).name == "geometric"
     with pytest.raises(ConfigError, match="unknown controller 'lqr'.*known: \\['pd'\\]"):
         C.make_controller(make_system("particle"), "lqr")
@@ -90,3 +90,20 @@ def test_attitude_error_is_the_small_rotation_angle(axis):
     e_R, e_w = _attitude_errors(R, jnp.zeros(3), R_c, jnp.zeros(3))
     np.testing.assert_allclose(np.asarray(e_R), rot, atol=2e-5)
     np.testing.assert_allclose(np.asarray(e_w), 0.0, atol=1e-7)
+
+
+def test_quadrotor_gains_retuned_for_the_realistic_plant_fly_it_where_the_nominal_ones_diverge():
+    """The realistic set's motor lag and command delay make the nominally tuned geometric controller diverge;
+    the same law with the gains tuned there (geometric_realistic) flies it, and still tracks the nominal model."""
+    system = make_system("quadrotor")
+    bound = system.profile.termination.max_position_error
+    out = {}
+    for name in ("geometric", "geometric_realistic"):
+        ctrl = C.make_controller(system, name)
+        assert ctrl.name == name
+        for plant in ("realistic", "nominal"):
+            ev = protocol.evaluate_controller(ctrl, 2, 15.0, plant=plant)
+            out[name, plant] = (int(np.sum(~(ev.max_position_error_m <= bound))), ev.seed_rms(True)["position_cm"][0])
+    assert out["geometric", "realistic"][0] == 2 and out["geometric_realistic", "realistic"][0] == 0
+    assert out["geometric_realistic", "realistic"][1] < 5.0
+    assert out["geometric_realistic", "nominal"] == (0, pytest.approx(out["geometric", "nominal"][1], abs=0.01))

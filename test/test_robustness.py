@@ -106,3 +106,20 @@ def test_report_robustness_section(tmp_path):
     assert "## Robustness" in text and "| particle | nominal | pd |" in text and "| particle | delay (periods) |" in text
     assert (tmp_path / "robustness_particle.png").is_file()
     assert json.loads((tmp_path / "robustness_particle.json").read_text())["system"] == "particle"
+
+
+def test_report_robustness_section_adds_the_deployed_default_and_the_retuned_controller(tmp_path):
+    """The quadrotor's deployed default (the robust policy) is another file than its full reduction's: both are
+    evaluated, beside the analytic controller and its re-tuning for the realistic plant."""
+    from eqtrack_ros.evaluation import report
+    from eqtrack_ros.policy import deployed_default
+
+    report._robustness_section(["quadrotor"], {"n": 1, "duration": 1.0, "axes": [], "sets": ["realistic"]},
+                               tmp_path, rel=lambda p: str(p), log=lambda m: None)
+    res = json.loads((tmp_path / "robustness_quadrotor.json").read_text())
+    deployed = deployed_default("quadrotor")
+    labels = set(res["controllers"])
+    assert labels == {"policy:se2xr", f"policy:{deployed.variant} (deployed: {deployed.policy})", "geometric",
+                      "geometric_realistic"}
+    assert res["controllers"][f"policy:{deployed.variant} (deployed: {deployed.policy})"]["source"].endswith(
+        deployed.policy)

@@ -16,7 +16,7 @@ from pathlib import Path
 from . import protocol
 from ..controllers import DEFAULT_GAINS, controller_names, make_controller
 from .protocol import FIELDS
-from ..policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path, update_metadata
+from ..policy import SOURCE_POLICY_DIR, PolicyError, default_policy_path, deployed_default, update_metadata
 from ..variants import full_reduction, variant_names
 from ..systems import make_system, system_names
 from ..config import ConfigError
@@ -154,7 +154,7 @@ def evaluate_rows(system_name: str, runs, n, duration, seed, figures: Path, log)
         rows.append(_finish(ev, "variant", v, source, figures, log))
         if standard:
             record_evaluation(ev, paths, copies=[default_policy_path(system_name, v)])
-    for c in controller_names(system_name):
+    for c in controller_names(system_name)[:1]:  # the system's analytic controller (re-tunings: robustness)
         t0 = time.perf_counter()
         ev = protocol.evaluate_controller(make_controller(system, c), n, duration, seed)
         ev.info["wall_s"] = time.perf_counter() - t0
@@ -297,8 +297,9 @@ ROBUSTNESS_PROTOCOL = {"n": 5, "duration": 30.0, "seed": 0}  # `eqtrack report -
 
 
 def _robustness_section(systems, protocol: dict, figures: Path, rel, log) -> list[str]:
-    """`eqtrack robustness` for each system (best-seed full-reduction policy vs the analytic controller) with a
-    small protocol, its JSON and plot under `figures`, and the tables for RESULTS.md."""
+    """`eqtrack robustness` for each system with a small protocol, its JSON and plot under `figures`, and the tables
+    for RESULTS.md: the best-seed full-reduction policy, the deployed default (policies/<system>/deployed.json)
+    when it is another file, the analytic controller and its re-tunings for mismatched plants."""
 
     p = {**ROBUSTNESS_PROTOCOL, **protocol}
     results, plots = [], []
@@ -306,8 +307,13 @@ def _robustness_section(systems, protocol: dict, figures: Path, rel, log) -> lis
         system = make_system(name)
         log(f"{name}: robustness")
         kw = dict(n=p["n"], duration=p["duration"], seed=p["seed"])
-        res = rb.run(system, [rb.learned(system, best_seed=True, **kw), rb.analytic(system, **kw)],
-                     axes=p.get("axes"), sets=p.get("sets", rb.SETS), log=lambda m: log(m))
+        contenders = [rb.learned(system, best_seed=True, **kw)]
+        deployed = deployed_default(name)
+        if deployed is not None and deployed.policy_path.resolve() != default_policy_path(name, full_reduction(name)).resolve():
+            contenders.append(rb.learned(system, policy=str(deployed.policy_path), **kw,
+                                         label=f"policy:{deployed.variant} (deployed: {deployed.policy})"))
+        contenders += [rb.analytic(system, c, **kw) for c in controller_names(name)]
+        res = rb.run(system, contenders, axes=p.get("axes"), sets=p.get("sets", rb.SETS), log=lambda m: log(m))
         with writing(figures / f"robustness_{name}.json"):
             (figures / f"robustness_{name}.json").write_text(
                 json.dumps(evaluation_protocol.json_safe(res), indent=2, allow_nan=False) + "\n")
@@ -315,8 +321,10 @@ def _robustness_section(systems, protocol: dict, figures: Path, rel, log) -> lis
         results.append(res)
     L = ["## Robustness: plants that differ from the training model", "",
          f"`eqtrack robustness` (docs/robustness.md) with a small protocol: {p['n']} references × {p['duration']:.0f} s "
-         f"(seed {p['seed']}), the shipped best-seed full-reduction policy vs the analytic controller, on the named "
-         "plant sets and one-axis sweeps. The full protocol is `eqtrack robustness --system S`.", ""]
+         f"(seed {p['seed']}), the shipped best-seed full-reduction policy, the deployed default "
+         "(policies/<system>/deployed.json, the best shipped policy on the `realistic` plant) where it is another "
+         "file, and the analytic controller (with its re-tuning for the `realistic` plant where it has one), on the "
+         "named plant sets and one-axis sweeps. The full protocol is `eqtrack robustness --system S`.", ""]
     L += rb.markdown(results) + [""]
     L += [f"![{n} robustness]({rel(path)})" for n, path in plots] + [""]
     return L

@@ -102,7 +102,7 @@ class Contender:
     source: str = ""
 
 
-def learned(system, variant=None, policy=None, best_seed=False, **protocol) -> Contender:
+def learned(system, variant=None, policy=None, best_seed=False, label=None, **protocol) -> Contender:
     """The learned controller: --policy FILE, or the variant's shipped seeds (policies/<system>/<variant>/)
     when present and not best_seed, else its shipped best-seed file; default variant: the full reduction."""
 
@@ -114,7 +114,7 @@ def learned(system, variant=None, policy=None, best_seed=False, **protocol) -> C
         paths = evaluate.seed_policy_paths(d) if d else [default_policy_path(system.name, variant)]
 
     load_policy(paths[0], system)  # a missing/broken policy: an error now, before any rollout
-    label = f"policy:{variant or Path(policy).stem}"
+    label = label or f"policy:{variant or Path(policy).stem}"
     src = ", ".join(evaluate.display_path(p) for p in paths[:1]) + (f" (+{len(paths) - 1} seeds)" if len(paths) > 1 else "")
     return Contender(label, "learned",
                      lambda plant: evaluate.evaluate_policies(system, paths, variant=variant, plant=plant, **protocol),
