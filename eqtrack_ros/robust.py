@@ -9,6 +9,7 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         inertia_scale: [lo, hi]           # J = diag(s) J_0, each s_i ~ U(lo, hi) independently (rigid bodies)
         actuator_gain: [lo, hi]           # actuator i produces k_i y_i, each k_i ~ U(lo, hi)
         actuator_time_constant: [lo, hi]  # s, one tau ~ U(lo, hi) for every actuator: y' = (u - y) / tau
+        rotor_drag: [lo, hi]              # 1/s (quadrotor), one d ~ U(lo, hi) for both body axes (plants' term)
         wind_force: {mean: [3], std: [3]} # N, world frame, constant per episode: W ~ N(mean, diag(std^2))
       memory:                     # what the policy carries between control steps (part of the MDP state)
         integral_leak: 0.5                # 1/s
@@ -31,7 +32,9 @@ Plant step, per control period dt (plants.PlantDynamics' lag and world-force fun
     applied = u + (y - u) tau / dt (1 - e),  y+ = u + (y - u) e,  e = exp(-dt / tau)  (tau = 0: applied = u)
     x+ = f_theta(x, k * applied)  (the system's own integrator with m, J scaled)
     then the constant world force over the period: r+ += W dt^2 / 2m,  v+ += R+^T W dt / m  (world v for a
-    point mass).
+    point mass). With rotor drag (quadrotor), W is joined by the drag at the period's start, R F_d with the body
+    force F_d = -(T / g) d (v_x, v_y, 0) (T the applied collective thrust; plants' rotor_drag with d_x = d_y = d,
+    held over the period): body-frame, so G does not act on d, and R F_d rotates with R_g as a world force must.
 Memory update (after the command u at s):
     z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) ),  a_prev+ = h(s, u).
 The norm bound (not a per-axis clip) keeps the update rotation-equivariant.
@@ -76,6 +79,7 @@ class Randomisation:
     actuator_gain: tuple[float, float] = (1.0, 1.0)
     actuator_time_constant: tuple[float, float] = (0.0, 0.0)  # s
     wind_force: WindForce = WindForce()
+    rotor_drag: tuple[float, float] = (0.0, 0.0)  # 1/s at hover thrust, both body axes (quadrotor only)
 
 
 @dataclass(frozen=True)
@@ -113,6 +117,7 @@ RANGES = {  # what a randomisation range may span (values outside are almost sur
     "inertia_scale": (0.2, 5.0),
     "actuator_gain": (0.2, 2.0),
     "actuator_time_constant": (0.0, 1.0),
+    "rotor_drag": (0.0, 5.0),
 }
 
 
@@ -125,6 +130,8 @@ def check_section(sec: RobustSection, system_cls, where: str) -> None:
             raise ConfigError(f"{where}.randomisation.{key}: need {lo} <= low <= high <= {hi}, got [{a}, {b}]")
     if not system_cls.has_attitude and tuple(r.inertia_scale) != (1.0, 1.0):
         raise ConfigError(f"{where}.randomisation.inertia_scale: does not apply to a point mass")
+    if getattr(system_cls, "name", "") != "quadrotor" and tuple(r.rotor_drag) != (0.0, 0.0):
+        raise ConfigError(f"{where}.randomisation.rotor_drag: rotor drag applies to the quadrotor only")
     for k in ("mean", "std"):
         v = getattr(r.wind_force, k)
         if not all(math.isfinite(x) and abs(x) <= 100.0 for x in v) or (k == "std" and min(v) < 0):
@@ -148,7 +155,16 @@ def section_of(system) -> RobustSection:
 
 
 def section_hash(system) -> str:
-    return config.stable_hash(section_of(system))
+    """Hash of the robust section. A randomisation term added later (rotor_drag) is left out while it is at its
+    nominal value, so the policies trained before it existed still load."""
+    d = config.to_dict(section_of(system))
+    if tuple(d["randomisation"].get("rotor_drag", (0.0, 0.0))) == (0.0, 0.0):
+        d["randomisation"].pop("rotor_drag", None)
+    return config.stable_hash(d)
+
+
+def has_rotor_drag(system) -> bool:
+    return tuple(section_of(system).randomisation.rotor_drag) != (0.0, 0.0)
 
 
 def training_system(system):
@@ -182,6 +198,7 @@ class PlantParams:
     inertia_scale: jax.Array  # (3,)
     actuator_gain: jax.Array  # (m,)
     actuator_time_constant: jax.Array  # () s
+    rotor_drag: jax.Array  # () 1/s (0 without the term)
 
 
 @jax.tree_util.register_dataclass
@@ -194,7 +211,9 @@ class Memory:
 
 
 def noise_size(system) -> int:
-    return 1 + 3 + system.action_dim + 1 + 3
+    """Normal draws per episode: mass, inertia (3), gains (m), tau, wind (3), and rotor drag when randomised
+    (last, so that a section without it draws exactly as before the term existed)."""
+    return 1 + 3 + system.action_dim + 1 + 3 + (1 if has_rotor_drag(system) else 0)
 
 
 def _uniform(z, lo_hi):
@@ -211,6 +230,7 @@ def draw(system, z):
         inertia_scale=_uniform(z[1:4], r.inertia_scale),
         actuator_gain=_uniform(z[4:4 + m], r.actuator_gain),
         actuator_time_constant=_uniform(z[4 + m], r.actuator_time_constant),
+        rotor_drag=_uniform(z[8 + m], r.rotor_drag) if has_rotor_drag(system) else jnp.float32(0.0),
     )
     wind = jnp.asarray(r.wind_force.mean, jnp.float32) + jnp.asarray(r.wind_force.std, jnp.float32) * z[5 + m:8 + m]
     return params, wind
@@ -218,7 +238,8 @@ def draw(system, z):
 
 def nominal_params(system) -> PlantParams:
     m = system.action_dim
-    return PlantParams(jnp.float32(1.0), jnp.ones(3, jnp.float32), jnp.ones(m, jnp.float32), jnp.float32(0.0))
+    return PlantParams(jnp.float32(1.0), jnp.ones(3, jnp.float32), jnp.ones(m, jnp.float32), jnp.float32(0.0),
+                       jnp.float32(0.0))
 
 
 def memory_size(system) -> int:
@@ -300,7 +321,12 @@ def plant_step(system, params: PlantParams, wind, lag, x, u):
     sysm = plant_system(system, params)
     x1 = sysm.step(x, u_act)
     m = system.profile.physical.mass * params.mass_scale
-    return add_world_force(x1, wind, system.dt, m, system.has_attitude), lag_next
+    force = wind
+    if has_rotor_drag(system):  # body force -(T / g) d (v_x, v_y, 0) at the period's start, as a world force
+        _, f = sysm.wrench(u_act)
+        drag = -(f[2] / system.gravity) * params.rotor_drag * x.v * jnp.asarray([1.0, 1.0, 0.0], jnp.float32)
+        force = wind + x.R @ drag
+    return add_world_force(x1, force, system.dt, m, system.has_attitude), lag_next
 
 
 # ------------------------------------------------------------------------------------------------

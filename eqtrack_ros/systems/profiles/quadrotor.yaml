@@ -68,6 +68,7 @@ robust:                        # robust training (docs/robust_training.md); not 
     inertia_scale: [0.85, 1.15]        # per axis, independently
     actuator_gain: [0.93, 1.07]        # per rotor
     actuator_time_constant: [0.0, 0.04] # s
+    rotor_drag: [0.0, 0.6]             # 1/s at hover thrust, both body axes (published 0.4-0.55: plants' realistic)
     wind_force:                # N, world: SE(2) x R rotates about e3 only: zero mean, equal x/y std
       mean: [0.0, 0.0, 0.0]
       std: [0.15, 0.15, 0.05]
