@@ -281,10 +281,16 @@ def test_shipped_policy_loads_and_validates(variant):
     assert (path.parent / f"{variant.name}_curves.csv").is_file()
 
 
-def test_shipped_default_is_full_reduction():
+def test_shipped_full_reduction_files_exist_and_the_default_is_the_deployed_one():
+    """Every system ships its full reduction's best-seed file; the default (no variant) is the deployed one
+    (policies/<system>/deployed.json: test_deployment.py), else that file."""
+    from eqtrack_ros.policy import deployed_default
+
     for system, variant in full_reductions().items():
-        path = default_policy_path(system)
+        path = default_policy_path(system, variant)
         assert path.name == f"{variant}.json" and path.is_file()
+        deployed = deployed_default(system)
+        assert default_policy_path(system) == (path if deployed is None else deployed.policy_path)
 
 
 def test_copied_policy_still_loads(tmp_path):
