@@ -28,12 +28,17 @@ def _row(policy, diverged, settled, full, variant="v"):
             "rms_position_cm": full, "rms_settled_position_cm": settled}
 
 
-def test_ranking_rule_divergence_first_then_settled_then_full_horizon():
+def test_selection_rule_divergence_then_settled_band_then_full_horizon():
     rows = [_row("a", 1, 0.1, 1.0), _row("b", 0, 2.0, 3.0), _row("c", 0, 1.0, 9.0), _row("d", 0, 1.0, 4.0),
-            _row("e", 0, None, 0.5), _row("f", 0, math.nan, 0.1)]
-    assert deployment.select(rows)["policy"] == "d"
+            _row("e", 0, None, 0.5), _row("f", 0, math.nan, 0.1), _row("g", 0, 1.09, 3.5), _row("h", 0, 1.11, 2.0)]
+    # a diverging policy never wins; within 10 % of the lowest settled RMS (1.0): c, d, g; of those the lowest
+    # full-horizon RMS: g (h is 11 % off settled; e, f have no finite settled RMS)
+    assert deployment.select(rows)["policy"] == "g"
+    assert deployment.select([r for r in rows if r["policy"] != "g"])["policy"] == "d"
+    assert deployment.select([_row("x", 2, 1.0, 1.0), _row("y", 1, 5.0, 9.0)])["policy"] == "y"
+    assert deployment.select([_row("x", 3, None, None), _row("y", 3, None, 2.0)])["policy"] == "y"  # all diverged
     order = [r["policy"] for r in sorted(rows, key=deployment.rank_key)]
-    assert order == ["d", "c", "b", "f", "e", "a"]  # non-finite settled RMS after every finite one, then by full RMS
+    assert order == ["d", "c", "g", "h", "b", "f", "e", "a"]  # display order: diverged, settled, full
     with pytest.raises(ConfigError):
         deployment.select([])
 
@@ -67,7 +72,7 @@ def test_select_default_writes_the_best_candidate_and_the_tracker_flies_it(polic
     doc = json.loads((policy_dir / "particle" / DEPLOYED_FILE).read_text())
     assert len(doc["candidates"]) == 4 and doc["plant"] == "realistic"
     assert {c["policy"] for c in doc["candidates"]} == {f"{v}/seed_{k}.json" for v in ("tr3xr3", "r3") for k in (0, 1)}
-    best = min(doc["candidates"], key=deployment.rank_key)
+    best = deployment.select(doc["candidates"])
     assert doc["policy"] == best["policy"] and doc["variant"] == best["variant"] == doc["selected"]["variant"]
     assert all(c["rollouts"] == 2 and c["rms_position_cm"] > 0 for c in doc["candidates"])
     assert doc["command"].startswith("eqtrack select-default --system particle --variant tr3xr3 --variant r3")
@@ -128,7 +133,7 @@ def test_shipped_deployed_defaults_are_consistent(system):
     d = read_deployed(path, system)
     doc = json.loads(path.read_text())
     assert doc["plant"] == "realistic" and doc["protocol"]["duration_s"] == 100.0
-    assert doc["selected"] == min(doc["candidates"], key=deployment.rank_key)
+    assert doc["selected"] == deployment.select(doc["candidates"])
     assert doc["policy"] == doc["selected"]["policy"]
     assert load_policy(d.policy_path).variant.name == d.variant
     candidates = {c["policy"] for c in doc["candidates"]}

@@ -15,16 +15,17 @@ SYSTEMS = ("particle", "astrobee", "quadrotor")
 
 
 def _fresh_values(system_name: str) -> dict:
-    """The diagnostics key/values of a TrackerCore that has adopted a reference and answered odometry."""
-    from eqtrack_ros.controllers import controller_names, make_controller
+    """The diagnostics key/values of a TrackerCore with the tracker's default controller (what
+    scripts/make_fixture_bags.sh records: the deployed policy, with its digest and, robust, its memory keys) that
+    has adopted a reference and answered odometry."""
+    from eqtrack_ros.tracker.core import make_tracker_controller
     from eqtrack_ros.ros.tracker import diagnostic_values
     from eqtrack_ros.references.planned import planned_trajectory
     from eqtrack_ros.tracker.core import RuntimeConfig, TrackerCore
     from eqtrack_ros.tracker.inputs import Odometry
-    from eqtrack_ros.systems import make_system
 
-    system = make_system(system_name)
-    core = TrackerCore(system, make_controller(system, controller_names(system)[0]), RuntimeConfig())
+    system, controller = make_tracker_controller(system_name)
+    core = TrackerCore(system, controller, RuntimeConfig())
     traj = planned_trajectory(system, seed=0, duration=2.0, start=0.0)
     assert core.set_reference(traj)[0]
     cmd, _ = core.on_odometry(Odometry(stamp=0.0, position=traj.positions[0], orientation=traj.orientations[0],

@@ -184,6 +184,51 @@ def test_disturbance_and_lag_act_on_the_plant_only():
     np.testing.assert_allclose(y, 1 - e, rtol=1e-5)
 
 
+def test_rotor_drag_is_a_body_force_proportional_to_thrust_and_body_velocity():
+    """The quadrotor's randomised rotor drag: F_d = -(T / g) d (v_x, v_y, 0) in the body frame, applied as the
+    world force R F_d over the period (robust.plant_step), on top of the nominal step; d = 0 is the nominal step."""
+    system = make_system("quadrotor")
+    assert robust.has_rotor_drag(system)
+    v = get_variant("quadrotor", "se2xr_robust")
+    s = tracking.initial_state(system, jax.random.PRNGKey(2), v)
+    x = dataclasses.replace(s.x, v=jnp.array([0.8, -0.5, 0.3], jnp.float32))
+    params = robust.nominal_params(system)
+    hover = jnp.full(4, system.profile.physical.mass * system.gravity / 4, jnp.float32)
+    zero = jnp.zeros(3, jnp.float32)
+    x0, _ = robust.plant_step(system, params, zero, hover, x, hover)
+    ref = system.step(x, hover)
+    np.testing.assert_allclose(x0.v, ref.v, atol=1e-7)
+    d = 0.45
+    x1, _ = robust.plant_step(system, dataclasses.replace(params, rotor_drag=jnp.float32(d)), zero, hover, x, hover)
+    dt, m = system.dt, system.profile.physical.mass
+    F_body = -(m * system.gravity / system.gravity) * d * np.array([0.8, -0.5, 0.0])  # T = m g at hover
+    F_world = np.asarray(x.R) @ F_body
+    np.testing.assert_allclose(np.asarray(x1.r - ref.r), F_world * dt * dt / (2 * m), rtol=1e-3, atol=1e-7)  # float32 r
+    np.testing.assert_allclose(np.asarray(x1.v - ref.v), np.asarray(ref.R).T @ F_world * dt / m, rtol=1e-3,
+                               atol=1e-7)
+    # the draw covers the profile's range; a section without the term draws (and hashes) as before it existed
+    z = jax.random.normal(jax.random.PRNGKey(0), (512, robust.noise_size(system)))
+    drag = np.asarray(jax.vmap(lambda n: robust.draw(system, n)[0].rotor_drag)(z))
+    lo, hi = system.profile.robust.randomisation.rotor_drag
+    assert lo <= drag.min() < lo + 0.1 * (hi - lo) and hi - 0.1 * (hi - lo) < drag.max() <= hi
+    plain = _with_randomisation(system, rotor_drag=(0.0, 0.0))
+    assert robust.noise_size(plain) == robust.noise_size(system) - 1
+    assert robust.section_hash(plain) == "a95c855bd5af5396"  # the quadrotor's section before rotor_drag existed
+
+
+def test_rotor_drag_is_refused_for_a_system_without_rotors(tmp_path):
+    import yaml
+
+    from eqtrack_ros.systems import PROFILE_DIR
+
+    data = yaml.safe_load((PROFILE_DIR / "astrobee.yaml").read_text())
+    data["robust"]["randomisation"]["rotor_drag"] = [0.0, 0.5]
+    p = tmp_path / "a.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="rotor_drag: rotor drag applies to the quadrotor only"):
+        make_system("astrobee", p)
+
+
 def test_memory_update_rule():
     system = make_system("astrobee")
     v = get_variant("astrobee", "se3_robust")

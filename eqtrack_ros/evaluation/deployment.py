@@ -2,13 +2,15 @@
 
 Issue 15: the tracker's default for each system is the best policy on the `realistic` plant. Every shipped
 policy file of the candidate variants (default: the system's full reduction and its robust variants, every
-shipped training seed) is rolled out with the `eqtrack evaluate` protocol on one plant set, and ranked by
+shipped training seed) is rolled out with the `eqtrack evaluate` protocol on one plant set, and chosen by
 
-    1. fewest diverged rollouts,
-    2. then the lowest settled (t >= 10 s) position RMS,
-    3. then the lowest full-horizon position RMS
+    1. the fewest diverged rollouts;
+    2. among those, the policies within TOLERANCE (10 %) of the lowest settled (t >= 10 s) position RMS;
+    3. of these, the lowest full-horizon position RMS
 
-(non-finite RMS ranks last). The winner is written to policies/<system>/deployed.json with every candidate's
+(non-finite RMS counts as infinite; the same shape of rule as bench/tune_controllers.py's). Settled precision
+comes first (the full horizon is dominated by the initial-offset transient), but a policy a few per cent more
+precise settled does not win over one that tracks the transient clearly better. The winner is written to policies/<system>/deployed.json with every candidate's
 numbers, the plant, the protocol and the command, so that the choice can be checked and reproduced; the
 tracker's `policy_path` (variant and policy parameters empty) and `default_policy_path(system)` read it.
 `Variant.full_reduction` stays what evaluation and Table I use.
@@ -27,8 +29,9 @@ from ..policy import DEPLOYED_FILE, DEPLOYED_FORMAT, SOURCE_POLICY_DIR, read_dep
 from ..variants import full_reduction, robust_variants
 from . import protocol as evaluate
 
-RULE = ("fewest diverged rollouts, then lowest settled (t >= 10 s) position RMS, then lowest full-horizon position "
-        "RMS, with the eqtrack evaluate protocol on the plant set named here")
+TOLERANCE = 0.10
+RULE = ("fewest diverged rollouts; among those, the policies within 10 % of the lowest settled (t >= 10 s) position "
+        "RMS; of these, the lowest full-horizon position RMS (eqtrack evaluate protocol, on the plant set named here)")
 
 
 def default_candidates(system_name: str, policy_dir: Path = SOURCE_POLICY_DIR) -> list[str]:
@@ -47,11 +50,13 @@ def candidate_files(system_name: str, variant: str, policy_dir: Path = SOURCE_PO
     return [best] if best.is_file() else []
 
 
+def _finite(v) -> float:
+    return v if v is not None and math.isfinite(v) else math.inf
+
+
 def rank_key(row: dict) -> tuple:
-    """Sort key of one candidate row (smaller is better); the RULE above."""
-    def finite(v):
-        return v if v is not None and math.isfinite(v) else math.inf
-    return (row["diverged"], finite(row["rms_settled_position_cm"]), finite(row["rms_position_cm"]))
+    """Display order of the candidate rows: diverged, then settled, then full-horizon position RMS."""
+    return (row["diverged"], _finite(row["rms_settled_position_cm"]), _finite(row["rms_position_cm"]))
 
 
 def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
@@ -82,10 +87,15 @@ def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_
 
 
 def select(rows: list[dict]) -> dict:
-    """The best row by RULE (ties: the first, i.e. candidate order, then seed order)."""
+    """The row RULE chooses (ties: the first in candidate order, then seed order)."""
     if not rows:
         raise ConfigError("no candidate policies to select from")
-    return min(rows, key=rank_key)
+    fewest = min(r["diverged"] for r in rows)
+    pool = [r for r in rows if r["diverged"] == fewest]
+    best_settled = min(_finite(r["rms_settled_position_cm"]) for r in pool)
+    if math.isfinite(best_settled):
+        pool = [r for r in pool if _finite(r["rms_settled_position_cm"]) <= (1 + TOLERANCE) * best_settled]
+    return min(pool, key=lambda r: (_finite(r["rms_position_cm"]), _finite(r["rms_settled_position_cm"])))
 
 
 def deployed_document(system_name: str, plant: str, rows: list[dict], proto: dict, command: str,
