@@ -75,12 +75,12 @@ for system in $SYSTEMS; do
 done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each, trained together (vmapped) on the
 # system's recipe with a longer budget (the randomised MDP is harder; the curves still rose at the nominal one).
-# ROBUST_SPLIT gives the seeds per process in order: the quadrotor's seed 0 was trained alone and seeds 1-9
-# together, and the shipped files are reproduced only with the same split. ROBUST=0 skips them.
+# ROBUST_SPLIT gives the seeds per process in order (the shipped files were trained 10 together, and are
+# reproduced with the same split; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
 declare -A ROBUST_VARIANT=([particle]=tr3_robust [astrobee]=se3_robust [quadrotor]=se2xr_robust)
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
-declare -A ROBUST_SPLIT=([particle]="10" [astrobee]="10" [quadrotor]="1 9")
+declare -A ROBUST_SPLIT=([particle]="10" [astrobee]="10" [quadrotor]="10")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do
     variant=${ROBUST_VARIANT[$system]}

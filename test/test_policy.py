@@ -233,7 +233,8 @@ def test_profile_mismatch_with_running_system(tmp_path):
 
 
 def test_default_policy_path(tmp_path, monkeypatch):
-    assert default_policy_path("astrobee") == pol.SOURCE_POLICY_DIR / "astrobee" / "se3.json"
+    assert default_policy_path("astrobee", "se3") == pol.SOURCE_POLICY_DIR / "astrobee" / "se3.json"
+    assert default_policy_path("astrobee") == pol.deployed_default("astrobee").policy_path  # deployed.json
     assert default_policy_path("particle", "r3").name == "r3.json"
     with pytest.raises(PolicyError, match="unknown system"):
         default_policy_path("blimp")
@@ -291,6 +292,17 @@ def test_shipped_full_reduction_files_exist_and_the_default_is_the_deployed_one(
         assert path.name == f"{variant}.json" and path.is_file()
         deployed = deployed_default(system)
         assert default_policy_path(system) == (path if deployed is None else deployed.policy_path)
+
+
+def test_a_colcon_install_finds_the_deployed_default_in_its_share_directory(tmp_path, monkeypatch):
+    """Without a source tree, policies/<system>/deployed.json of the share directory names the default."""
+    share = tmp_path / "share" / "policies"
+    shutil.copytree(pol.SOURCE_POLICY_DIR / "particle", share / "particle")
+    monkeypatch.setattr(pol, "SOURCE_POLICY_DIR", tmp_path / "no-source-tree")
+    monkeypatch.setattr(pol, "_share_policy_dir", lambda: share)
+    deployed = pol.deployed_default("particle")
+    assert deployed.path == share / "particle" / "deployed.json"
+    assert default_policy_path("particle") == share / "particle" / deployed.policy
 
 
 def test_copied_policy_still_loads(tmp_path):

@@ -468,9 +468,16 @@ class Listener:
 
 
 def _tracker_params(flight) -> list[str]:
+    """The tracker parameters that fly what the fixture flew: for a policy, the shipped file whose weights digest
+    the diagnostics recorded (the deployed default need not be its variant's best-seed file)."""
+    from eqtrack_ros.offline_replay import shipped_policy_with_digest
+
     name = flight.controller_name
     if name.startswith("policy:"):
-        return ["-p", f"variant:={name.split('/', 1)[1]}"]
+        variant = name.split('/', 1)[1]
+        path = shipped_policy_with_digest(flight.system_name, variant, flight.policy_digest)
+        assert path is not None, f"{flight.bag.path}: flew a policy that is not shipped; scripts/make_fixture_bags.sh"
+        return ["-p", f"variant:={variant}", "-p", f"policy:={path}"]
     return ["-p", f"controller:={name}"]
 
 

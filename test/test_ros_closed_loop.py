@@ -17,10 +17,12 @@ pytestmark = pytest.mark.slow
 
 DURATION = 30.0
 MARGIN = 1.5
-# measured position RMS [cm] of the shipped policies in this flight (seed 0, offset 0.2 -0.2 0.1 m)
+# measured position RMS [cm] of the tracker's default policies (policies/<system>/deployed.json) in this flight
+# (seed 0, offset 0.2 -0.2 0.1 m). 2026-12-18: particle tr3xr3 seed 1 (the same file as before), Astrobee
+# se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
-                        "astrobee": {"rms": 6.89, "rms_settled": 0.388},
-                        "quadrotor": {"rms": 3.61, "rms_settled": 0.277}}
+                        "astrobee": {"rms": 6.91, "rms_settled": 1.08},
+                        "quadrotor": {"rms": 3.88, "rms_settled": 0.489}}  # se2xr_robust seed 0 (se2xr: 3.61 / 0.277)
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
@@ -160,6 +162,35 @@ def test_lockstep_real_time_factor_throttles(tmp_path):
     assert s["lockstep"] is True and s["steps"] == 60 and s["lockstep_timeouts"] == 0
     assert s["real_time_factor"] <= 2.0 * 1.02, s["real_time_factor"]  # unthrottled lockstep runs at ~25x
     assert s["wall_s"] >= 3.0 / 2.0 * 0.98
+
+
+# measured position RMS [cm] of the deployed quadrotor policy (policies/quadrotor/deployed.json) on the `realistic`
+# plant in this flight (30 s, seed 0); the nominally tuned geometric controller diverges on this plant
+REALISTIC_POSITION_CM = {"rms": 4.08, "rms_settled": 0.727}  # se2xr_robust seed 0, 2026-12-18
+
+
+def test_deployed_quadrotor_policy_flies_the_realistic_plant(tmp_path):
+    """The tracker's default for the quadrotor is the best shipped policy on the `realistic` plant (motor lag,
+    rotor drag, a period of command delay, mass and gain errors, mocap noise): flown there over DDS it tracks
+    without a failsafe, every command finite and within limits, within the measured RMS x MARGIN."""
+    from eqtrack_ros.bags.flight import read_flight
+    from eqtrack_ros.policy import deployed_default, load_policy
+
+    deployed = deployed_default("quadrotor")
+    if deployed is None:
+        pytest.skip("no deployed quadrotor default (policies/quadrotor/deployed.json)")
+    s, _ = closed_loop(tmp_path, "quadrotor", "--duration", "30", "--seed", "0", "--plant", "realistic",
+                       "--bag", str(tmp_path / "bag"), env=ros_env())
+    assert s["controller"] == f"policy:quadrotor/{deployed.variant}"
+    assert s["steps"] == 1500 and s["lockstep_timeouts"] == 0 and s["failsafe_count"] == 0
+    for key, measured in REALISTIC_POSITION_CM.items():
+        value = s[key]["position_cm"]["mean"]
+        assert np.isfinite(value) and value <= MARGIN * measured, (key, value, measured)
+    flight = read_flight(s["bag"])
+    rotors = np.asarray(flight.rotors)
+    assert rotors.shape == (1500, 4) and np.all(np.isfinite(rotors))
+    digests = {d.get("policy_digest") for d in flight.diagnostics} - {None}
+    assert digests == {load_policy(deployed.policy_path).digest}  # the bag says which file flew
 
 
 def test_realtime_flight_with_noise_and_disturbance(tmp_path):
