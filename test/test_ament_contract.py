@@ -188,5 +188,8 @@ def test_installed_tracker_flies_closed_loop(colcon_ws, tmp_path):
         # found in the install's share directory, not in the source checkout
         log = (tmp_path / 'bag.logs' / 'tracker.log').read_text()
         assert 'tracking with policy:particle/tr3xr3' in log
-        installed = str(colcon_ws / 'install' / PKG / 'share' / PKG / 'policies' / 'particle' / 'tr3xr3.json')
+        # the deployed default (policies/particle/deployed.json) of the share directory, and the file it names
+        from eqtrack_ros.policy import read_deployed
+        share = colcon_ws / 'install' / PKG / 'share' / PKG / 'policies' / 'particle'
+        installed = str(share / read_deployed(share / 'deployed.json', 'particle').policy)
         assert installed in log, log
