@@ -24,6 +24,22 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def concat_curves(sources: list[Path], path: Path) -> Path:
+    """Every row of the runs' curves.csv files into one, sorted by (seed, update)."""
+    rows, fields = [], None
+    for src in sources:
+        with open(src) as fh:
+            reader = csv.DictReader(fh)
+            fields = fields or reader.fieldnames
+            rows += list(reader)
+    rows.sort(key=lambda row: (int(row["seed"]), int(row["update"])))
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
 def merge(out: Path, runs: list[Path]) -> dict:
     from eqtrack_ros.training.curves import plot_curves, read_curves
 
@@ -78,18 +94,7 @@ def merge(out: Path, runs: list[Path]) -> dict:
                 shutil.copyfile(src.with_suffix(ext), out / f"{v}{ext}")
     curves = {}
     for v in first["variants"]:
-        rows, fields = [], None
-        for r, _ in sums:
-            with open(r / v / "curves.csv") as fh:
-                reader = csv.DictReader(fh)
-                fields = fields or reader.fieldnames
-                rows += list(reader)
-        rows.sort(key=lambda row: (int(row["seed"]), int(row["update"])))
-        path = out / f"{v}_curves.csv"
-        with open(path, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=fields)
-            w.writeheader()
-            w.writerows(rows)
+        path = concat_curves([r / v / "curves.csv" for r, _ in sums], out / f"{v}_curves.csv")
         _, steps, ret = read_curves(path)
         curves[v] = (steps, ret)
     plot_curves(out / f"fig1_{system}.png", curves, f"{system}: mean ± std over {len(order)} seed(s)",

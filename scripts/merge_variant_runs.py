@@ -13,12 +13,14 @@ profile hash and env steps per seed, and their seeds must not overlap; anything 
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import shutil
 import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from merge_seed_runs import concat_curves  # noqa: E402  (one curve format, one writer)
 
 AGREE = ("system", "variant", "config_hash", "profile_hash", "env_steps_per_seed", "return_threshold")
 
@@ -56,17 +58,7 @@ def merge(out: Path, runs: list[Path]) -> dict:
             shutil.copyfile(owner[k] / f"seed_{k}{ext}", seeds_dir / f"seed_{k}{ext}")
     for ext in (".json", ".npz"):
         shutil.copyfile(owner[best] / f"seed_{best}{ext}", out / f"{variant}{ext}")
-    rows, fields = [], None
-    for r, _ in infos:
-        with open(r / "curves.csv") as fh:
-            reader = csv.DictReader(fh)
-            fields = fields or reader.fieldnames
-            rows += list(reader)
-    rows.sort(key=lambda row: (int(row["seed"]), int(row["update"])))
-    with open(out / f"{variant}_curves.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
+    concat_curves([r / "curves.csv" for r, _ in infos], out / f"{variant}_curves.csv")
     summary = {"system": first["system"], "variant": variant, "seeds": order, "best_seed": best,
                "final_mean_episode_return": [per_seed[k][0] for k in order],
                "steps_to_threshold": [per_seed[k][1] for k in order],

@@ -240,20 +240,20 @@ class TrackerCore:
             self.memory = self._memory_template
         jax.block_until_ready(self._law(p, q, z3, z3, x_d, u_d, *self._mem()))
 
-        packed = PackedReference(SampledReference.from_arrays(self.system, [0.0, 1.0], np.zeros((2, 3)),
-                                                              quaternions=np.tile(q, (2, 1))))
         t = np.float32(0.5)
-        jax.block_until_ready(self._track(packed.window(t), t, p, q, z3, z3, *self._mem()))
+        jax.block_until_ready(self._track(self._rest_reference().window(t), t, p, q, z3, z3, *self._mem()))
+
+    def _rest_reference(self) -> PackedReference:
+        """A two-point reference at rest at the origin (1 s): what the warm-up compiles on."""
+        return PackedReference(SampledReference.from_arrays(self.system, [0.0, 1.0], np.zeros((2, 3)),
+                                                            quaternions=np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))))
 
     def warm_up_feasibility(self) -> None:
         """Compile the feasibility check (prepare_reference's), once; a no-op when it is compiled already."""
         if self.feasibility_compile_count():
             return
-        t = np.float32(0.5)
-        packed = PackedReference(SampledReference.from_arrays(self.system, [0.0, 1.0], np.zeros((2, 3)),
-                                                              quaternions=np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))))
-        times = np.full(_FEASIBILITY_CHUNK, t, np.float32)
-        jax.block_until_ready(self._actions(packed.window(times), times))
+        times = np.full(_FEASIBILITY_CHUNK, 0.5, np.float32)
+        jax.block_until_ready(self._actions(self._rest_reference().window(times), times))
 
     def compile_count(self) -> int:
         """Compiled versions of the control step (hold + track): 2 from construction on, whatever references
