@@ -15,6 +15,9 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         integral_leak: 0.5                # 1/s
         integral_limit: 2.0               # m s, bound on |z|
         previous_action: true
+      precision:                  # optional reward term for the settled error (training only; default off)
+        weight: 0.0                       # w: the term is -w tanh(|r - r_d| / length), invariant under G
+        length: 0.01                      # m: the error at which it reaches tanh(1) = 0.76 of w
       envelope:                   # the references the policy is trained for; the tracker warns beyond it
         max_speed: 2.0                    # m/s, |v_d| (world)
         max_angular_rate: 2.2             # rad/s, |omega_d|
@@ -92,6 +95,19 @@ class MemoryConfig:
 
 
 @dataclass(frozen=True)
+class Precision:
+    """An extra reward term -w tanh(|r - r_d| / length) for robust training (0 by default: the paper's reward).
+
+    The paper's alpha(y) = c_r |y| + tanh(a_r |y|) - 1 has slope c_r + a_r at y = 0 (5.5 per m for Astrobee): a
+    settled error of 1 cm costs 0.05 per step, small against the return's noise. This term's slope is w / length
+    (0.2 / 0.01 m = 20 per m) and it saturates at w, so it changes the settled behaviour, not the transient.
+    |r - r_d| is invariant under every group here, so the reward, and the MDP, stay G-invariant."""
+
+    weight: float = 0.0
+    length: float = 0.01  # m
+
+
+@dataclass(frozen=True)
 class Envelope:
     """The reference envelope the robust policy is trained for (the tracker warns beyond it)."""
 
@@ -105,6 +121,7 @@ class RobustSection:
     randomisation: Randomisation
     memory: MemoryConfig
     envelope: Envelope
+    precision: Precision = Precision()
     rho: dict[str, Any] = field(default_factory=dict)  # overrides of profile.rho fields (training only)
     initial: dict[str, Any] = field(default_factory=dict)  # overrides of profile.initial fields (training only)
 
@@ -142,6 +159,10 @@ def check_section(sec: RobustSection, system_cls, where: str) -> None:
         raise ConfigError(f"{where}.memory.integral_leak must be >= 0 (1/s), got {m.integral_leak!r}")
     if not (math.isfinite(m.integral_limit) and m.integral_limit > 0):
         raise ConfigError(f"{where}.memory.integral_limit must be > 0 (m s), got {m.integral_limit!r}")
+    pr = sec.precision
+    if not (math.isfinite(pr.weight) and pr.weight >= 0 and math.isfinite(pr.length) and pr.length > 0):
+        raise ConfigError(f"{where}.precision: need weight >= 0 and length > 0 (m), got weight {pr.weight!r}, "
+                          f"length {pr.length!r}")
     e = sec.envelope
     if not (e.max_speed > 0 and e.max_angular_rate >= 0 and 0 <= e.frequency[0] <= e.frequency[1]):
         raise ConfigError(f"{where}.envelope: need max_speed > 0, max_angular_rate >= 0, 0 <= frequency low <= high")
@@ -155,12 +176,23 @@ def section_of(system) -> RobustSection:
 
 
 def section_hash(system) -> str:
-    """Hash of the robust section. A randomisation term added later (rotor_drag) is left out while it is at its
-    nominal value, so the policies trained before it existed still load."""
+    """Hash of the robust section. Terms added later (rotor_drag, precision) are left out while they are at their
+    defaults, so the policies trained before they existed still load."""
     d = config.to_dict(section_of(system))
     if tuple(d["randomisation"].get("rotor_drag", (0.0, 0.0))) == (0.0, 0.0):
         d["randomisation"].pop("rotor_drag", None)
+    if float(d.get("precision", {}).get("weight", 0.0)) == 0.0:
+        d.pop("precision", None)
     return config.stable_hash(d)
+
+
+def precision_cost(system, x, x_d):
+    """w tanh(|r - r_d| / length) (Precision; 0 when the section's weight is 0)."""
+    pr = section_of(system).precision
+    if pr.weight == 0.0:
+        return jnp.float32(0.0)
+    e = jnp.linalg.norm(system.position(x) - system.position(x_d))
+    return pr.weight * jnp.tanh(e / pr.length)
 
 
 def has_rotor_drag(system) -> bool:

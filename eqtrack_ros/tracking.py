@@ -57,8 +57,12 @@ def transition(system: System, s: TrackingState, u, u_d_next, variant: Variant |
 
 
 def reward(system: System, s: TrackingState, u):
-    """R(s, u) = -J_X(x, x_d) - J_U(u, u_d) (paper, eq. tracking_mdp_reward)."""
-    return -system.tracking_cost(s.x, s.x_d) - system.effort_cost(u, s.u_d)
+    """R(s, u) = -J_X(x, x_d) - J_U(u, u_d) (paper, eq. tracking_mdp_reward); a robust state adds the robust
+    section's optional precision term (robust.Precision, 0 by default)."""
+    r = -system.tracking_cost(s.x, s.x_d) - system.effort_cost(u, s.u_d)
+    if s.plant is not None:
+        r = r - robust.precision_cost(system, s.x, s.x_d)
+    return r
 
 
 def _noise_size(system: System) -> int:

@@ -229,6 +229,46 @@ def test_rotor_drag_is_refused_for_a_system_without_rotors(tmp_path):
         make_system("astrobee", p)
 
 
+def _with_precision(system, weight, length=0.01):
+    sec = dataclasses.replace(system.profile.robust, precision=robust.Precision(weight=weight, length=length))
+    return type(system)(dataclasses.replace(system.profile, robust=sec))
+
+
+@pytest.mark.parametrize("name", list(ROBUST))
+def test_precision_term_adds_w_tanh_of_the_position_error_and_stays_invariant(name):
+    base = make_system(name)
+    system = _with_precision(base, 0.2, 0.01)
+    v = get_variant(name, ROBUST[name])
+    s = tracking.initial_state(system, jax.random.PRNGKey(3), v)
+    u = s.u_d
+    e = float(jnp.linalg.norm(system.position(s.x) - system.position(s.x_d)))
+    r0, r1 = float(tracking.reward(base, s, u)), float(tracking.reward(system, s, u))
+    np.testing.assert_allclose(r0 - r1, 0.2 * np.tanh(e / 0.01), rtol=1e-5)
+    assert r0 - r1 > 0.01  # the draw has a position offset: the term is not vacuous here
+    # the nominal (non-robust) state's reward is the paper's, whatever the section says
+    plain = tracking.initial_state(system, jax.random.PRNGKey(3), get_variant(name, ROBUST[name].replace("_robust", "")))
+    assert float(tracking.reward(system, plain, plain.u_d)) == float(tracking.reward(base, plain, plain.u_d))
+    report = symmetry.verify_variant(system, v, samples=16)
+    assert report.passed, report.residuals
+    # a weight of 0 (the default) hashes as before the term existed; a weight changes the hash
+    assert robust.section_hash(_with_precision(base, 0.0)) == robust.section_hash(base)
+    assert robust.section_hash(system) != robust.section_hash(base)
+
+
+def test_precision_term_rejects_bad_values(tmp_path):
+    import yaml
+
+    from eqtrack_ros.systems import PROFILE_DIR
+
+    for bad in ({"weight": -0.1}, {"weight": 0.2, "length": 0.0}, {"weight": float("nan")}):
+        data = yaml.safe_load((PROFILE_DIR / "astrobee.yaml").read_text())
+        data["robust"]["precision"] = bad
+        p = tmp_path / "a.yaml"
+        p.write_text(yaml.safe_dump(data))
+        with pytest.raises(ConfigError, match="precision: need weight >= 0 and length > 0"):
+            make_system("astrobee", p)
+
+
 def test_memory_update_rule():
     system = make_system("astrobee")
     v = get_variant("astrobee", "se3_robust")
