@@ -57,6 +57,33 @@ def echo_main():
     return 1
 
 
+def round_trips(pub, sub, wait_set, msgs, answer_index, rate: float | None = None, timeout: float = 5.0) -> list:
+    """The probe, shared by the floor and bench/ros_latency.py's tracker measurement (the same code on this side of
+    both round trips): publish msgs[k], at `rate` Hz or as soon as the previous answer is in (rate None), and wait
+    on the raw rcl wait set (one subscription, no executor) until the answer with answer_index(answer) == k is
+    taken. Returns the round trip [s] per message, None where no answer came within `timeout`."""
+    out, t0 = [], time.perf_counter()
+    for k, msg in enumerate(msgs):
+        if rate:
+            due = t0 + k / rate
+            while (left := due - time.perf_counter()) > 0:
+                time.sleep(left)
+        sent = time.perf_counter()
+        pub.publish(msg)
+        got = None
+        while got is None:
+            wait_set.clear_entities()
+            wait_set.add_subscription(sub.handle)
+            wait_set.wait(1_000_000_000)
+            info = sub.handle.take_message(sub.msg_type, False) if wait_set.get_ready_entities("subscription") else None
+            if info is not None and answer_index(info[0]) == k:
+                got = time.perf_counter() - sent
+            elif time.perf_counter() - sent > timeout:
+                break  # lost
+        out.append(got)
+    return out
+
+
 def measure(steps: int, rate: float | None) -> dict:
     import numpy as np
     from geometry_msgs.msg import WrenchStamped
@@ -70,26 +97,13 @@ def measure(steps: int, rate: float | None) -> dict:
     while (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1) and time.monotonic() < end:
         time.sleep(0.05)
     time.sleep(1.0)
-    rtt, t0 = [], time.perf_counter()
+    msgs = []
     for k in range(steps):
-        if rate:
-            due = t0 + k / rate
-            while (left := due - time.perf_counter()) > 0:
-                time.sleep(left)
         msg = Odometry()
         msg.header.stamp.sec = k
-        sent = time.perf_counter()
-        pub.publish(msg)
-        while True:
-            wait_set.clear_entities()
-            wait_set.add_subscription(sub.handle)
-            wait_set.wait(1_000_000_000)
-            info = sub.handle.take_message(sub.msg_type, False) if wait_set.get_ready_entities("subscription") else None
-            if info is not None and info[0].header.stamp.sec == k:
-                rtt.append(time.perf_counter() - sent)
-                break
-            if time.perf_counter() - sent > 5.0:
-                break  # lost: counted by the difference steps - answered
+        msgs.append(msg)
+    t0 = time.perf_counter()
+    rtt = [r for r in round_trips(pub, sub, wait_set, msgs, lambda m: m.header.stamp.sec, rate) if r is not None]
     wall = time.perf_counter() - t0
     stop = Odometry()
     stop.header.frame_id = "stop"

@@ -6,9 +6,11 @@
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
    policy, lift, clip), after warm-up, per system;
 2. odometry->command latency over real DDS: a real `tracker` process and this process publishing odometry
-   on a wall timer (at the control rate and at 100 Hz) for `duration` s; latency = command received minus
+   on a wall timer (at the control rate and at 100 Hz) for `duration` s; latency = cmd_wrench received minus
    odometry published (same clock); a missed period = a command that did not arrive before the next
-   odometry was due;
+   odometry was due. This side is bench/rcl_floor.py's probe (`--probes rcl`, the default: the floor's
+   round-trip code, raw rcl wait set), and the floor (`rcl_floor.py`, echo on raw rcl) is measured in the same
+   invocation with the ratio p99 / floor p99; `--probes executor` is the earlier probe (an executor thread);
 3. lockstep real-time factor per system: `closed_loop` flights (30 s sim time), as reported by the sim.
 Uses the shipped policy where there is one, else the analytic baseline (said in the output).
 """
@@ -102,17 +104,28 @@ def rcl_floor(rate_hz, duration):
         return json.loads(out.read_text())
 
 
-def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor=""):
+def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl"):
+    """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
+
+    probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
+    executor), so the only difference from the floor is the tracker on the other side. probe "executor": the
+    earlier measurement, this side's subscription on an rclpy executor thread beside the publishing thread (its
+    wake-ups and GIL hand-overs are counted against the tracker)."""
     import rclpy
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from trajectory_msgs.msg import MultiDOFJointTrajectory
+    from diagnostic_msgs.msg import DiagnosticArray
 
     from eqtrack_ros.ros import convert
     from eqtrack_ros.bags import messages
     from eqtrack_ros.references.planned import planned_trajectory
     from eqtrack_ros.systems import make_system
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from rcl_floor import round_trips
 
     system = make_system(system_name)
     ctrl = controller_for(system_name)
@@ -125,62 +138,93 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     node = rclpy.create_node(f"latency_bench_{system_name}")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    sent, got = {}, {}
+    period = 1.0 / rate_hz
+    n = int(duration * rate_hz)
+    traj = planned_trajectory(system, seed=0, duration=duration + 5.0, sample_rate=1.0 / system.dt)
+    stamps = [int(round(k * period * 1e9)) + 1 for k in range(n)]
+    msgs = []
+    for k in range(n):
+        i = min(int(k * period / system.dt), len(traj.times) - 1)
+        msgs.append(convert.odometry_msg(stamps[k], traj.positions[i], traj.orientations[i], traj.angular[i],
+                                         traj.linear[i]))
     pub = node.create_publisher(Odometry, "odom", reliable)
     ref_pub = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    diags = []
-    node.create_subscription(DiagnosticArray, "diagnostics", lambda m: diags.append(
-        {kv.key: kv.value for kv in m.status[0].values}), reliable)
-    node.create_subscription(WrenchStamped, "cmd_wrench",
-                             lambda m: got.setdefault(messages.time_ns(m.header.stamp), time.perf_counter()), reliable)
-    # this client's subscription callbacks run on an executor thread (the node executables' executor),
-    # so receipt times are taken as messages arrive, not when a publishing loop gets round to spinning
-    import threading
-
-    from eqtrack_ros.ros.process import make_executor
-
-    # rclpy's own executor on the client side: a LeanExecutor spun in a thread beside this publishing thread
-    # aborted once with heap corruption (malloc_consolidate) in this process; the client is not what is measured
-    executor = make_executor(default="single") if "EQTRACK_EXECUTOR" not in os.environ else make_executor()
-    executor.add_node(node)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
-    spinner.start()
+    diag_sub = node.create_subscription(DiagnosticArray, "diagnostics", lambda m: None, reliable)
+    executor = None
     try:
-        while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
-            time.sleep(0.1)
-        traj = planned_trajectory(system, seed=0, duration=duration + 5.0, sample_rate=1.0 / system.dt)
-        ref_pub.publish(convert.reference_msg(traj))
-        time.sleep(10.0)  # let the tracker compile its control step for this reference
-        period = 1.0 / rate_hz
-        n = int(duration * rate_hz)
-        t_start = time.perf_counter()
-        for k in range(n):
-            due = t_start + k * period
-            delay = due - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            i = min(int(k * period / system.dt), len(traj.times) - 1)
-            stamp = int(round(k * period * 1e9)) + 1
-            msg = convert.odometry_msg(stamp, traj.positions[i], traj.orientations[i], traj.angular[i],
-                                       traj.linear[i])
-            sent[stamp] = time.perf_counter()
-            pub.publish(msg)
-        time.sleep(1.0)
+        if probe == "rcl":
+            sub = node.create_subscription(WrenchStamped, "cmd_wrench", lambda m: None, reliable)
+            while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
+                time.sleep(0.1)
+            ref_pub.publish(convert.reference_msg(traj))
+            time.sleep(10.0)  # let the tracker compile its control step for this reference
+            index = {s: k for k, s in enumerate(stamps)}
+            wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+            rtt = round_trips(pub, sub, wait_set, msgs, lambda m: index.get(messages.time_ns(m.header.stamp)),
+                              rate_hz, timeout=1.0)
+            lat = [r * 1e3 for r in rtt if r is not None]
+            missed = sum(1 for r in rtt if r is None or r > period)
+            answered = len(lat)
+            diags = _take_all(diag_sub, node, _rclpy, wait_s=2.5)
+        else:
+            sent, got, diags = {}, {}, []
+            node.destroy_subscription(diag_sub)
+            node.create_subscription(DiagnosticArray, "diagnostics", lambda m: diags.append(m), reliable)
+            node.create_subscription(WrenchStamped, "cmd_wrench", lambda m: got.setdefault(
+                messages.time_ns(m.header.stamp), time.perf_counter()), reliable)
+            # the subscription callbacks run on an executor thread, so receipt times are taken as messages arrive
+            import threading
+
+            from eqtrack_ros.ros.process import make_executor
+
+            # rclpy's own executor on this side: a LeanExecutor spun in a thread beside this publishing thread
+            # aborted once with heap corruption (malloc_consolidate) in this process
+            executor = make_executor(default="single") if "EQTRACK_EXECUTOR" not in os.environ else make_executor()
+            executor.add_node(node)
+            threading.Thread(target=executor.spin, daemon=True).start()
+            while node.count_subscribers("odom") == 0 or node.count_publishers("cmd_wrench") == 0:
+                time.sleep(0.1)
+            ref_pub.publish(convert.reference_msg(traj))
+            time.sleep(10.0)
+            t_start = time.perf_counter()
+            for k in range(n):
+                delay = t_start + k * period - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                sent[stamps[k]] = time.perf_counter()
+                pub.publish(msgs[k])
+            time.sleep(1.0)
+            lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
+            missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
+            answered = len(lat)
     finally:
         tracker.send_signal(signal.SIGINT)
         tracker.wait(30)
-        executor.shutdown()
+        if executor is not None:
+            executor.shutdown()
         node.destroy_node()
-    lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
-    missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
-    inside = {k: float(diags[-1][k]) for k in ("latency_ms.p50", "latency_ms.p99", "latency_ms.max")
-              if diags and diags[-1].get(k)}  # the tracker's own on_odom time (its last 1000 answers)
+    last = {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+    inside = {k: float(last[k]) for k in ("latency_ms.p50", "latency_ms.p99", "latency_ms.max")
+              if last.get(k)}  # the tracker's own on_odom time (its last 1000 answers)
     return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
-            "executor": tracker_executor or "default", "tracker_callback_ms": inside,
+            "executor": tracker_executor or "default", "probe": probe, "tracker_callback_ms": inside,
             "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
-            "missed_periods": missed, "odometry_sent": len(sent), "answered": len(lat)}
+            "missed_periods": missed, "odometry_sent": n, "answered": answered}
+
+
+def _take_all(sub, node, _rclpy, wait_s):
+    """Every message waiting on `sub`, after waiting up to wait_s for at least one more (no executor)."""
+    out, end = [], time.perf_counter() + wait_s
+    wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
+    while time.perf_counter() < end:
+        wait_set.clear_entities()
+        wait_set.add_subscription(sub.handle)
+        wait_set.wait(100_000_000)
+        if wait_set.get_ready_entities("subscription"):
+            info = sub.handle.take_message(sub.msg_type, False)
+            if info is not None:
+                out.append(info[0])
+    return out
 
 
 def bench_rtf(system_name, tmp):
@@ -206,6 +250,9 @@ def main():
     ap.add_argument("--json", default="")
     ap.add_argument("--executors", nargs="+", default=[""], choices=["", "lean", "single"],
                     help="latency: the tracker's $EQTRACK_EXECUTOR per run ('' = its default)")
+    ap.add_argument("--probes", nargs="+", default=["rcl"], choices=["rcl", "executor"],
+                    help="latency: this side of the round trip (bench_latency): the floor's own raw-rcl probe (default), "
+                         "or the earlier executor-thread probe")
     ap.add_argument("--no-floor", action="store_true", help="latency: skip the raw rcl floor (bench/rcl_floor.py)")
     ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
     ap.add_argument("--rates", nargs="+", type=float, default=None,
@@ -237,15 +284,16 @@ def main():
                 control_rate = 1.0 / make_system(s).dt
                 rates = sorted(set(args.rates) if args.rates else {control_rate, 100.0})
                 with tempfile.TemporaryDirectory() as tmp:
-                    res["latency"][s] = [bench_latency(s, r, args.duration, tracker_executor=e,
-                                                       log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}") if args.log_bag else "")
-                                         for r in rates for e in args.executors]
+                    res["latency"][s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
+                                                       log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}") if args.log_bag
+                                                       else "")
+                                         for r in rates for e in args.executors for pr in args.probes]
                 print(json.dumps(res["latency"][s], indent=1), flush=True)
             if not args.no_floor:  # the transport floor in the same invocation, at 100 Hz, and the ratio to it
                 floor = rcl_floor(100.0, args.duration)
                 res["rcl_floor_100hz"] = floor
                 fp99 = floor["runs"][-1]["round_trip_ms"]["p99"]
-                res["p99_over_floor"] = {f"{s}/{r['executor']}": r["latency_ms"]["p99"] / fp99
+                res["p99_over_floor"] = {f"{s}/{r['executor']}/{r['probe']} probe": r["latency_ms"]["p99"] / fp99
                                          for s, runs in res["latency"].items() for r in runs if r["rate_hz"] == 100.0}
                 print(json.dumps({"rcl_floor_100hz": floor, "p99_over_floor": res["p99_over_floor"]}, indent=1),
                       flush=True)

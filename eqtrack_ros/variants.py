@@ -349,14 +349,22 @@ def _with_memory(observe):
     return observe_robust
 
 
-def robust_variant(base: Variant, name: str, group: Group | None = None, memory_action: int = 0) -> Variant:
+def robust_variant(base: Variant, name: str, group: Group | None = None, memory_action: int = 0,
+                   feedforward: bool = False) -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
-    The memory layout follows the shipped profile (`memory_action` = a_prev's size, 0 without it)."""
+    The memory layout follows the shipped profile (`memory_action` = a_prev's size, 0 without it).
+
+    feedforward=True: the lift u = π̃(p(s)) + u_d (h(s, u) = u - u_d, normalised), so the reference's feedforward is
+    exact and the policy learns the feedback only. It is a state-dependent reparametrisation of the actions, not a
+    group: u_d is unchanged by every group here (body wrenches, rotor thrusts, and TR^3's forces are not acted on),
+    so h is invariant and the quotient MDP is the same one (verify-symmetry checks it)."""
     z = ("R^T z", 3) if base.system != "particle" else ("z", 3)
     extra = (z,) + ((("a_prev", memory_action),) if memory_action else ())
-    return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), base.lift,
-                   base.action_map, base.description + "; robust: randomised plant, world disturbance, memory "
-                   "(z, a_prev)", full_reduction=False, robust=True)
+    lift, action_map = (lift_add_reference, action_map_subtract_reference) if feedforward else (base.lift,
+                                                                                               base.action_map)
+    return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
+                   action_map, base.description + "; robust: randomised plant, world disturbance, memory "
+                   "(z, a_prev)" + ("; lift u = π̃ + u_d" if feedforward else ""), full_reduction=False, robust=True)
 
 
 # The particle's robust variant is TR^3 (it observes u_d), not TR^3 x R^3: with the plant's mass or actuator gain
@@ -375,6 +383,11 @@ def register_robust(variant: Variant) -> Variant:
 register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust", memory_action=3))
 register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust", memory_action=6))
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust", memory_action=4))
+# the same with the feedforward lift u = π̃ + u_d (issue 15 §5: settled precision)
+register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust_ff", memory_action=3, feedforward=True))
+register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", memory_action=6, feedforward=True))
+register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", memory_action=4,
+                               feedforward=True))
 
 
 def robust_variants(system: str | None = None) -> list[Variant]:

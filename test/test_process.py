@@ -18,3 +18,31 @@ def test_nested_recordings_each_get_their_own_nodes():
     assert process._BUILDS == []
     _Made()  # outside any recording: recorded nowhere
     assert outer == [made] and process._BUILDS == []
+
+
+def test_stop_process_prints_a_hung_processs_stacks_before_killing_it(tmp_path):
+    """closed_loop.stop_process: a child that ignores SIGINT gets SIGUSR1 (every node executable dumps its threads'
+    stacks on it, as this child does with faulthandler) and then SIGKILL; the stacks are in its log."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from eqtrack_ros.ros.closed_loop import stop_process
+
+    code = ("import faulthandler, signal, sys, time\n"
+            "faulthandler.register(signal.SIGUSR1, all_threads=True)\n"
+            "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+            "def stuck_in_shutdown():\n"
+            "    while True: time.sleep(0.01)\n"
+            "print('ready', flush=True)\n"
+            "stuck_in_shutdown()\n")
+    log = tmp_path / "child.log"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=fh, stderr=subprocess.STDOUT)
+        while "ready" not in log.read_text():  # handlers installed (counted by the child's own output, no clock)
+            assert proc.poll() is None
+            time.sleep(0.01)
+        assert stop_process(proc, timeout=0.5) == -signal.SIGKILL
+    text = log.read_text()
+    assert "stuck_in_shutdown" in text and ("Current thread" in text or "Thread 0x" in text), text

@@ -1,4 +1,5 @@
-"""tracker/wire.py: the CDR reader of `reference` messages equals rclpy's own deserialisation, bit for bit."""
+"""tracker/wire.py: the CDR readers of `reference` and `odom` messages equal rclpy's own deserialisation, bit for bit;
+ros/convert.py's command serializers give the messages rclpy's serializer gives."""
 
 import numpy as np
 import pytest
@@ -89,3 +90,78 @@ def test_parse_reference_bounds_and_errors():
     huge = empty[:-4] + struct.pack("<I", 2**32 - 1)
     with pytest.raises(WireError):
         parse_reference(huge)
+
+
+def _random_odometry(rng):
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry()
+    msg.header.stamp.sec = int(rng.integers(-2**31, 2**31))
+    msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+    msg.header.frame_id = "w" * int(rng.integers(0, 9))  # every string length mod 4 and mod 8
+    msg.child_frame_id = "b" * int(rng.integers(0, 9))
+    v = rng.normal(size=13) * 10.0 ** rng.integers(-3, 4, size=13)
+    if rng.random() < 0.2:  # non-finite values pass through as they are (the core rejects them)
+        v[int(rng.integers(0, 13))] = rng.choice([np.nan, np.inf, -np.inf])
+    p, t = msg.pose.pose, msg.twist.twist
+    p.position.x, p.position.y, p.position.z = (float(a) for a in v[0:3])
+    p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = (float(a) for a in v[3:7])
+    t.linear.x, t.linear.y, t.linear.z = (float(a) for a in v[7:10])
+    t.angular.x, t.angular.y, t.angular.z = (float(a) for a in v[10:13])
+    msg.pose.covariance = rng.normal(size=36).tolist()
+    msg.twist.covariance = rng.normal(size=36).tolist()
+    return msg
+
+
+def test_parse_odometry_equals_rclpy():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from nav_msgs.msg import Odometry
+
+    from eqtrack_ros.bags.messages import odometry_from_msg
+    from eqtrack_ros.tracker.wire import WireError, parse_odometry
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        data = serialize_message(_random_odometry(rng))
+        want, got = odometry_from_msg(deserialize_message(data, Odometry)), parse_odometry(data)
+        for name in ("stamp", "stamp_ns", "frame_id", "child_frame_id"):
+            assert getattr(got, name) == getattr(want, name), name
+        for name in ("position", "orientation", "angular", "linear"):
+            x, y = getattr(got, name), getattr(want, name)
+            assert x.dtype == y.dtype and x.shape == y.shape, name
+            np.testing.assert_array_equal(x, y, err_msg=name)
+    for bad in (data[:-1], data[:3], b"\x01\x00\x00\x00" + data[4:], data[:30]):
+        with pytest.raises(WireError):
+            parse_odometry(bad)
+
+
+def _assert_same_message(ours: bytes, theirs: bytes, msg_type):
+    """The same length and the same message; rclpy's padding bytes are not initialised, so not compared."""
+    from rclpy.serialization import deserialize_message
+
+    assert len(ours) == len(theirs)
+    assert deserialize_message(ours, msg_type) == deserialize_message(theirs, msg_type)
+    assert np.count_nonzero(np.frombuffer(ours, np.uint8) != np.frombuffer(theirs, np.uint8)) <= 7  # padding only
+
+
+def test_command_serializers_equal_rclpy():
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64MultiArray
+
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.tracker.inputs import Command
+
+    rng = np.random.default_rng(4)
+    for frame in ("", "b", "base_link", "uav1/base_link_x"):
+        wrench = convert.WrenchStampedCDR(frame)
+        for _ in range(20):
+            ns = int(rng.integers(0, 2**31 * 10**9)) if rng.random() < 0.9 else None
+            cmd = Command(stamp=float(rng.uniform(0, 1e5)), u=rng.normal(size=4), torque=rng.normal(size=3),
+                          force=rng.normal(size=3) * 1e3, mode="tracking", stamp_ns=ns)
+            _assert_same_message(wrench.serialize(cmd), serialize_message(convert.wrench_msg(cmd, frame)), WrenchStamped)
+    for n, label in ((4, "rotor"), (6, "thruster"), (1, "")):
+        rotors = convert.RotorCDR(n, label)
+        for _ in range(20):
+            u = rng.normal(size=n) * 10.0
+            _assert_same_message(rotors.serialize(u), serialize_message(convert.rotor_msg(u, label)), Float64MultiArray)

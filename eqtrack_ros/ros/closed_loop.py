@@ -89,12 +89,18 @@ def _params(d: dict) -> list[str]:
 
 
 def stop_process(proc: subprocess.Popen, timeout: float = 15.0, sig=signal.SIGINT):
-    """`sig` (SIGINT), wait up to `timeout` s, then SIGKILL; returns the exit code."""
+    """`sig` (SIGINT), wait up to `timeout` s, then SIGUSR1 (every node executable prints all its threads' Python
+    stacks on it, into its log: where it hung) and SIGKILL a second later; returns the exit code."""
     if proc.poll() is None:
         proc.send_signal(sig)
         try:
             proc.wait(timeout)
         except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGUSR1)
+            try:
+                proc.wait(1.0)
+            except subprocess.TimeoutExpired:
+                pass
             proc.kill()
             proc.wait()
     return proc.returncode
@@ -330,12 +336,16 @@ def fly(args) -> dict:
     wall = time.monotonic() - t0
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGINT)}
     warnings = []
-    if "reference" in bad:
-        # The reference publisher holds no data of the flight (the recorder has its message); on a loaded
-        # machine it has been seen, rarely, not to return from rclpy's SIGINT shutdown within 15 s. It is
-        # then killed, and the summary says so instead of discarding a complete, finalised flight.
-        warnings.append(f"reference publisher did not stop on SIGINT (exit {bad.pop('reference')}); killed")
-        print(f"closed_loop: warning: {warnings[-1]}", file=sys.stderr)
+    for name in ("reference", "tracker"):
+        # Neither holds data of a finished flight (the recorder has the reference and every command; the sim's
+        # statistics are written): on a loaded machine each has been seen, rarely, not to return from rclpy's
+        # SIGINT shutdown within 15 s (the tracker once in CI, 2026-12-18). It is then killed, its log holds
+        # every thread's stack (stop_process), and the summary says so instead of discarding a complete,
+        # finalised flight. The sim and the recorder failing to stop is still an error.
+        if name in bad and stats_file.exists():
+            warnings.append(f"{name} did not stop on SIGINT within 15 s (exit {bad.pop(name)}); killed, its stacks "
+                            f"are in {logdir / (name + '.log')}")
+            print(f"closed_loop: warning: {warnings[-1]}", file=sys.stderr)
     if bad:
         raise RuntimeError(f"processes did not exit cleanly: {bad}\n" + _tails(logdir))
     stats = json.loads(stats_file.read_text())

@@ -168,6 +168,62 @@ class PoseStampedCDR:
         return self._buf.tobytes()
 
 
+class _Template:
+    """A message serialized once by rclpy with marker values in its float64 fields; each call writes the stamp and
+    the values into a copy at the markers' offsets (a few microseconds, against 0.04-0.08 ms to build and serialize
+    an rclpy message per command; test_wire.py checks the bytes against rclpy's serializer)."""
+
+    def __init__(self, msg, n_values: int, stamped: bool):
+        from rclpy.serialization import serialize_message
+
+        raw = serialize_message(msg)
+        assert raw[:2] == b"\x00\x01", "little-endian CDR expected"
+        self._buf = np.frombuffer(raw, np.uint8).copy()
+        marker = _markers(n_values).astype("<f8").tobytes()
+        at = raw.find(marker)
+        assert at >= 0 and at % 4 == 0 and raw.find(marker, at + 1) < 0, "marker values not found once"
+        self._values = self._buf[at:at + 8 * n_values].view("<f8")
+        # std_msgs/Header first: stamp (int32 sec, uint32 nanosec) at payload offset 0
+        self._sec, self._nsec = (self._buf[4:8].view("<i4"), self._buf[8:12].view("<u4")) if stamped else (None, None)
+
+    def serialize(self, values, stamp_ns: int | None = None) -> bytes:
+        self._values[:] = values
+        if self._sec is not None:
+            self._sec[0], self._nsec[0] = divmod(int(stamp_ns), 1_000_000_000)
+        return self._buf.tobytes()
+
+
+def _markers(n: int) -> np.ndarray:
+    return 1.0e300 * (1.0 + np.arange(1, n + 1) / 64.0)  # values no command takes, distinct and exact in float64
+
+
+class WrenchStampedCDR:
+    """`cmd_wrench` (geometry_msgs/WrenchStamped) serialized as wrench_msg(cmd, frame_id) is, from one template."""
+
+    def __init__(self, frame_id: str = "base_link"):
+        m = _markers(6)
+        msg = WrenchStamped()
+        msg.header.frame_id = frame_id
+        msg.wrench.force = Vector3(x=m[0], y=m[1], z=m[2])
+        msg.wrench.torque = Vector3(x=m[3], y=m[4], z=m[5])
+        self._t = _Template(msg, 6, stamped=True)
+        self._v = np.zeros(6)
+
+    def serialize(self, cmd: Command) -> bytes:
+        self._v[:3], self._v[3:] = cmd.force, cmd.torque
+        return self._t.serialize(self._v, cmd.stamp_ns if cmd.stamp_ns is not None else int(round(cmd.stamp * 1e9)))
+
+
+class RotorCDR:
+    """`cmd_rotor_thrusts` (std_msgs/Float64MultiArray) serialized as rotor_msg(u, label) is, from one template."""
+
+    def __init__(self, n: int, label: str = ROTOR_LABEL):
+        self._t = _Template(rotor_msg(_markers(n), label), n, stamped=False)
+
+    def serialize(self, u) -> bytes:
+        return self._t.serialize(u)
+
+
 def desired_pose(traj: ReferenceTrajectory, t: float):
     """(position (3,), orientation (4,)) of the plan at time t (s, odometry clock): positions interpolated
     linearly, the orientation of the nearest earlier point; the first/last point outside the plan (the holds)."""

@@ -24,6 +24,7 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -129,7 +130,13 @@ class TrackerNode(Registered, Node):
                                                   qos_profile(TOPICS["desired_pose"].qos))
             self._pose_cdr = convert.PoseStampedCDR(self.frame)  # one reused buffer: a few µs a step
         qos = BEST_EFFORT if p["odom_best_effort"] else qos_profile(TOPICS["odom"].qos)
-        self.sub_odom = self.create_subscription(Odometry, TOPICS["odom"].name, self.on_odom, qos)
+        # raw, parsed by tracker.wire.parse_odometry, and commands published as CDR built from templates: rclpy's
+        # message conversion each way was 0.2 ms of a 0.5 ms callback (docs/reliability.md, latency)
+        from ..tracker.wire import parse_odometry
+        self._parse_odometry = parse_odometry
+        self._wrench_cdr = convert.WrenchStampedCDR(self.body_frame)
+        self._rotor_cdr = convert.RotorCDR(system.action_dim, system.actuator_label) if self.pub_rotors else None
+        self.sub_odom = self.create_subscription(Odometry, TOPICS["odom"].name, self.on_odom, qos, raw=True)
         self.create_timer(system.dt, self.on_tick, clock=self.steady)
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
         mounted = "" if self.core.mounting is None else f"; {p['frame']} frame through the mounting transform"
@@ -186,11 +193,15 @@ class TrackerNode(Registered, Node):
             elif kind is None:  # a repeated rejection: the one-time warning was given; say it at info level
                 self.get_logger().info(f"reference rejected: {prepared.kind}: {prepared.detail}")
 
-    def on_odom(self, msg):
+    def on_odom(self, data: bytes):
         t0 = time.perf_counter()
         if self.adopter.pending:
             self.adopt_pending()
-        cmd, kind = self.core.on_odometry(messages.odometry_from_msg(msg), self._now())
+        try:
+            odom = self._parse_odometry(data)
+        except ValueError:  # WireError: not the layout the reader knows; rclpy's deserialiser decides (raises if bad)
+            odom = messages.odometry_from_msg(deserialize_message(data, Odometry))
+        cmd, kind = self.core.on_odometry(odom, self._now())
         self._warn(kind)
         if cmd is not None:
             self.publish(cmd)
@@ -216,9 +227,9 @@ class TrackerNode(Registered, Node):
 
     def publish(self, cmd):
         assert self.core.within_limits(cmd.u), cmd  # TrackerCore guarantees it; never publish otherwise
-        if self.pub_rotors is not None:
-            self.pub_rotors.publish(convert.rotor_msg(cmd.u, self.system.actuator_label))
-        self.pub_wrench.publish(convert.wrench_msg(cmd, self.body_frame))
+        if self.pub_rotors is not None:  # the quadrotor's actuator command first: what its sim applies
+            self.pub_rotors.publish(self._rotor_cdr.serialize(cmd.u))
+        self.pub_wrench.publish(self._wrench_cdr.serialize(cmd))
 
     def publish_diagnostics(self):
         # DDS-matched readers of every command topic (the least of them): a lockstep sim waits for its own

@@ -157,6 +157,17 @@ class TrackerCore:
         self._memory_template = None
         self.reset()
 
+        # the memory's pytree (a controller with memory): its template fixes the packed step's layout
+        if self.has_memory:
+            x0, u0 = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))(
+                np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32))
+            template = jax.jit(controller.memory_init)(TrackingState(x=x0, x_d=x0, u_d=u0, t=jnp.int32(0)))
+            self._memory_template = jax.tree_util.tree_map(np.asarray, template)
+            leaves, self._memory_def = jax.tree_util.tree_flatten(self._memory_template)
+            self._memory_sizes = [int(a.size) for a in leaves]
+            self._memory_shapes = [a.shape for a in leaves]
+        self.memory = self._memory_template
+
         def law(position, orientation, angular, linear, x_d, u_d, *mem):
             # mem: (memory, fresh) for a controller with memory: fresh -> memory_init(s), then the command, then
             # memory_update(s, u) with the command actually sent (returned as a fifth output)
@@ -175,10 +186,35 @@ class TrackerCore:
                 return u, mu, f, ok, controller.memory_update(s, u)
             return u, mu, f, ok
 
-        def track(window, tau, position, orientation, angular, linear, *mem):
+        # The control step as it runs: one float32 vector in (pose, the memory's fresh flag and leaves) and one
+        # out (u, mu, f, ok, the memory's leaves), so a step is one argument transfer and one result transfer
+        # (6 arrays each way cost 0.05 ms of the step's 0.3; issue 16 §5). law() above is the same computation.
+        def unpack_input(v):
+            pose = (v[0:3], v[3:7], v[7:10], v[10:13])
+            if not self.has_memory:
+                return pose, ()
+            leaves, k = [], 14
+            for size, shape in zip(self._memory_sizes, self._memory_shapes):
+                leaves.append(v[k:k + size].reshape(shape))
+                k += size
+            return pose, (jax.tree_util.tree_unflatten(self._memory_def, leaves), v[13] > 0.5)
+
+        def pack_output(out):
+            u, mu, f, ok = out[:4]
+            parts = [u, mu, f, ok.astype(jnp.float32)[None]]
+            if self.has_memory:
+                parts += [jnp.ravel(a).astype(jnp.float32) for a in jax.tree_util.tree_leaves(out[4])]
+            return jnp.concatenate(parts)
+
+        def hold_step(v, x_d, u_d):
+            pose, mem = unpack_input(v)
+            return pack_output(law(*pose, x_d, u_d, *mem))
+
+        def track_step(window, tau, v):
             # window: the reference's two points around tau (PackedReference.window); same sample as the whole
             x_d, u_d = PackedReference.unpack(system, window).sample(tau)
-            return law(position, orientation, angular, linear, x_d, jnp.asarray(u_d, jnp.float32), *mem)
+            pose, mem = unpack_input(v)
+            return pack_output(law(*pose, x_d, jnp.asarray(u_d, jnp.float32), *mem))
 
         def actions(windows, times):  # u_d at `times` (feasibility check), each on its own window
             return jax.vmap(lambda w, t: PackedReference.unpack(system, w).action(t))(windows, times)
@@ -187,10 +223,14 @@ class TrackerCore:
         # reference enters as the fixed-size window around the sampled time, so no reference, whatever its
         # length, compiles anything when it arrives (a compile on the control thread stalled it 0.5-1.2 s)
         # or inside a control step.
-        self._law = jax.jit(law)
-        self._track = jax.jit(track)
+        self._law = jax.jit(law)  # the unpacked law (tests, inspection): compiled only when called
+        self._hold_step = jax.jit(hold_step)
+        self._track_step = jax.jit(track_step)
         self._actions = jax.jit(actions)
         self._rest = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))
+        m = system.action_dim
+        self._slices = (slice(0, m), slice(m, m + 3), slice(m + 3, m + 6), m + 6)  # u, mu, f, ok in the output
+        self._input = np.zeros(14 + sum(getattr(self, "_memory_sizes", ())), np.float32)  # reused every step
         self._warm_up()
         if warm_feasibility:
             self.warm_up_feasibility()
@@ -228,20 +268,28 @@ class TrackerCore:
     def _mem(self):
         return (self.memory, np.bool_(self._memory_fresh)) if self.has_memory else ()
 
+    def _step_input(self, position, orientation, angular, linear) -> np.ndarray:
+        """The packed step's input vector: pose, then (a controller with memory) fresh flag and memory leaves."""
+        v = self._input
+        v[0:3], v[3:7], v[7:10], v[10:13] = position, orientation, angular, linear
+        if self.has_memory:
+            v[13] = 1.0 if self._memory_fresh else 0.0
+            k = 14
+            for a, size in zip(jax.tree_util.tree_leaves(self.memory), self._memory_sizes):
+                v[k:k + size] = np.ravel(a)
+                k += size
+        return v
+
     def _warm_up(self):
         """Compile the control law and the tracking step once, here: neither the first odometry sample nor any
         reference pays compile time on the control path later."""
         p, q = np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32)
         x_d, u_d = self._rest(p, q)
         z3 = np.zeros(3, np.float32)
-        if self.has_memory:  # the memory's pytree (its values are replaced: every first step is fresh)
-            s = TrackingState(x=x_d, x_d=x_d, u_d=u_d, t=jnp.int32(0))
-            self._memory_template = jax.tree_util.tree_map(np.asarray, jax.jit(self.controller.memory_init)(s))
-            self.memory = self._memory_template
-        jax.block_until_ready(self._law(p, q, z3, z3, x_d, u_d, *self._mem()))
-
+        v = self._step_input(p, q, z3, z3)  # every first step with memory is fresh: its values are replaced
+        jax.block_until_ready(self._hold_step(v, x_d, u_d))
         t = np.float32(0.5)
-        jax.block_until_ready(self._track(self._rest_reference().window(t), t, p, q, z3, z3, *self._mem()))
+        jax.block_until_ready(self._track_step(self._rest_reference().window(t), t, v))
 
     def _rest_reference(self) -> PackedReference:
         """A two-point reference at rest at the origin (1 s): what the warm-up compiles on."""
@@ -258,7 +306,7 @@ class TrackerCore:
     def compile_count(self) -> int:
         """Compiled versions of the control step (hold + track): 2 from construction on, whatever references
         arrive; never per step or per reference. The feasibility check's: feasibility_compile_count() (1)."""
-        return int(self._law._cache_size()) + int(self._track._cache_size())
+        return int(self._hold_step._cache_size()) + int(self._track_step._cache_size())
 
     def feasibility_compile_count(self) -> int:
         return int(self._actions._cache_size())
@@ -380,11 +428,13 @@ class TrackerCore:
                                       f"'{cfg.body_frame}' (parameter body_frame)")
         if not math.isfinite(odom.stamp):
             return "non_finite", f"non-finite stamp {odom.stamp}"
-        for name in ("position", "orientation", "angular", "linear"):
-            a = getattr(odom, name)
-            if not np.all(np.isfinite(a)):
-                return "non_finite", f"odometry {name} {np.asarray(a).tolist()} is not finite"
-        norm = float(np.linalg.norm(odom.orientation))
+        q = np.asarray(odom.orientation, np.float64)
+        if not np.isfinite(np.concatenate((odom.position, q, odom.angular, odom.linear))).all():  # one check
+            for name in ("position", "orientation", "angular", "linear"):  # which one, for the message
+                a = getattr(odom, name)
+                if not np.all(np.isfinite(a)):
+                    return "non_finite", f"odometry {name} {np.asarray(a).tolist()} is not finite"
+        norm = math.sqrt(float(q @ q))
         if abs(norm - 1.0) > cfg.quaternion_tolerance:
             return "quaternion_norm", (f"quaternion norm {norm:.6g} is not within {cfg.quaternion_tolerance:g} "
                                        f"of 1 (parameter quaternion_tolerance)")
@@ -427,23 +477,28 @@ class TrackerCore:
             pose = self.mounting.odometry_to_profile(*pose)
         if self._first_pose is None:
             self._first_pose = (np.asarray(pose[0]), np.asarray(pose[1]))
-        args = tuple(np.asarray(a, np.float32) for a in pose)
+        v = self._step_input(*pose)
         mode, hold = self.desired_mode(odom.stamp)
         if hold is None:
             tau = np.float32(odom.stamp - self.trajectory.start)
-            out = self._track(self._packed.window(tau), tau, *args, *self._mem())
+            out = np.asarray(self._track_step(self._packed.window(tau), tau, v), np.float64)
         else:
-            out = self._law(*args, *hold, *self._mem())
-        u, mu, f, ok = out[:4]
+            out = np.asarray(self._hold_step(v, *hold), np.float64)
+        su, smu, sf, sok = self._slices
+        u, mu, f = out[su], out[smu], out[sf]
+        ok = out[sok] > 0.5
         if self.has_memory:  # carried to the next step; a non-finite output starts it afresh
-            if bool(ok) and all(np.all(np.isfinite(a)) for a in jax.tree_util.tree_leaves(out[4])):
-                self.memory = jax.tree_util.tree_map(np.asarray, out[4])
+            rest = out[sok + 1:]
+            if ok and np.isfinite(rest).all():
+                leaves, k = [], 0
+                for size, shape in zip(self._memory_sizes, self._memory_shapes):
+                    leaves.append(rest[k:k + size].astype(np.float32).reshape(shape))
+                    k += size
+                self.memory = jax.tree_util.tree_unflatten(self._memory_def, leaves)
                 self._memory_fresh = False
             else:
                 self.reset_memory()
-        u = np.asarray(u, np.float64)
-        mu, f = np.asarray(mu, np.float64), np.asarray(f, np.float64)
-        if not bool(ok) or not (np.all(np.isfinite(u)) and np.all(np.isfinite(mu)) and np.all(np.isfinite(f))):
+        if not ok or not np.isfinite(out[:sok]).all():
             self.counters.non_finite_outputs += 1
             u, (mu, f) = self.failsafe.copy(), (a.copy() for a in self._failsafe_wrench)
         self.mode = mode

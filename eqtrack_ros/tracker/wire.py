@@ -141,3 +141,30 @@ def _fast(r: _Reader, i, n, times, pos, quats, lin, ang, lin_acc, ang_acc) -> bo
     times[i:] = (rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nsec"].astype(np.int64)).astype(np.float64) * 1e-9
     r.pos += rest * 184
     return True
+
+
+# --- odometry (the tracker's raw `odom` subscription) ------------------------------------------------
+
+
+def parse_odometry(data) -> "Odometry":
+    """CDR bytes of a nav_msgs/Odometry -> tracker.inputs.Odometry, as
+    bags.messages.odometry_from_msg(deserialize_message(data)) gives, bit for bit (test/test_wire.py), in a few
+    microseconds: rclpy's own conversion builds both 36-element covariances as Python objects on every message
+    (0.08 ms of the tracker's 100 Hz callback; issue 16 §5). The covariances are skipped, not read. WireError if
+    the bytes are not a well-formed Odometry."""
+    from .inputs import Odometry
+
+    if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
+        raise WireError("not a plain CDR payload (encapsulation header 00 00 or 00 01 expected)")
+    r = _Reader(data, little=data[1] == 1)
+    sec, nsec = r.take("iI", 8, 4)
+    frame_id = r.string()
+    child_frame_id = r.string()
+    pose = r.doubles(7)  # position, orientation (x, y, z, w)
+    r.doubles(36)  # pose covariance (bounds-checked, not used)
+    twist = r.doubles(6)  # linear, angular (body)
+    r.doubles(36)
+    ns = int(sec) * 1_000_000_000 + int(nsec)
+    return Odometry(stamp=ns * 1e-9, position=np.array(pose[:3], np.float64), orientation=np.array(pose[3:], np.float64),
+                    angular=np.array(twist[3:], np.float64), linear=np.array(twist[:3], np.float64),
+                    frame_id=frame_id, child_frame_id=child_frame_id, stamp_ns=ns)
