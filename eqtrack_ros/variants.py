@@ -383,8 +383,8 @@ def register_robust(variant: Variant) -> Variant:
 register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust", memory_action=3))
 register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust", memory_action=6))
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust", memory_action=4))
-# the same with the feedforward lift u = π̃ + u_d (issue 15 §5: settled precision)
-register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust_ff", memory_action=3, feedforward=True))
+# the same with the feedforward lift u = π̃ + u_d (issue 15 §5: settled precision; the particle's deployed tr3xr3
+# has that lift already)
 register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", memory_action=6, feedforward=True))
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", memory_action=4,
                                feedforward=True))

@@ -44,6 +44,22 @@ def test_verify_passes_for_the_randomised_full_reductions(name):
     assert report.rank == (report.state_dim - report.group_dim,) * 2
 
 
+@pytest.mark.parametrize("name,variant", [("astrobee", "se3_robust_ff"), ("quadrotor", "se2xr_robust_ff")])
+def test_feedforward_lift_adds_u_d_and_keeps_the_reduction(name, variant):
+    system = make_system(name)
+    v, plain = get_variant(name, variant), get_variant(name, variant.replace("_ff", ""))
+    assert v.robust and v.layout == plain.layout and v.group is plain.group
+    s = tracking.initial_state(system, jax.random.PRNGKey(5), v)
+    a = jnp.linspace(-0.5, 0.5, system.action_dim)
+    u = v.lift(system, s, a)
+    np.testing.assert_allclose(u, s.u_d + system.action_scale * a, rtol=1e-6)
+    np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(v.lift(system, s, jnp.zeros(system.action_dim)), s.u_d)  # a = 0: the feedforward
+    assert not np.allclose(plain.lift(system, s, jnp.zeros(system.action_dim)), s.u_d)
+    report = symmetry.verify_variant(system, v, samples=SAMPLES)
+    assert report.passed, report.residuals
+
+
 def test_verify_fails_when_the_group_does_not_rotate_the_disturbance():
     system = make_system("astrobee")
     v = get_variant("astrobee", "se3_robust")
