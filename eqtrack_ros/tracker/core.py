@@ -157,10 +157,10 @@ class TrackerCore:
         self._memory_template = None
         self.reset()
 
+        self._rest = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))
         # the memory's pytree (a controller with memory): its template fixes the packed step's layout
         if self.has_memory:
-            x0, u0 = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))(
-                np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32))
+            x0, u0 = self._rest(np.zeros(3, np.float32), np.array([0, 0, 0, 1], np.float32))
             template = jax.jit(controller.memory_init)(TrackingState(x=x0, x_d=x0, u_d=u0, t=jnp.int32(0)))
             self._memory_template = jax.tree_util.tree_map(np.asarray, template)
             leaves, self._memory_def = jax.tree_util.tree_flatten(self._memory_template)
@@ -227,7 +227,6 @@ class TrackerCore:
         self._hold_step = jax.jit(hold_step)
         self._track_step = jax.jit(track_step)
         self._actions = jax.jit(actions)
-        self._rest = jax.jit(lambda p, q: (lambda x: (x, rest_action(system, x)))(rest_state(system, p, q)))
         m = system.action_dim
         self._slices = (slice(0, m), slice(m, m + 3), slice(m + 3, m + 6), m + 6)  # u, mu, f, ok in the output
         self._input = np.zeros(14 + sum(getattr(self, "_memory_sizes", ())), np.float32)  # reused every step

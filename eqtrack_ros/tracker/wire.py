@@ -160,11 +160,12 @@ def parse_odometry(data) -> "Odometry":
     sec, nsec = r.take("iI", 8, 4)
     frame_id = r.string()
     child_frame_id = r.string()
-    pose = r.doubles(7)  # position, orientation (x, y, z, w)
-    r.doubles(36)  # pose covariance (bounds-checked, not used)
-    twist = r.doubles(6)  # linear, angular (body)
-    r.doubles(36)
+    r.align(8)
+    if r.pos + 85 * 8 > len(r.buf):  # pose 7, its covariance 36, twist 6, its covariance 36 (not used)
+        raise WireError(f"truncated at byte {r.pos}: an Odometry's 85 doubles need {85 * 8} bytes, "
+                        f"{len(r.buf) - r.pos} left")
+    # one read for all 13 values (fewer calls: the tracker's callback runs with cold caches at 100 Hz)
+    v = np.frombuffer(r.buf, np.dtype(r.e + "f8"), count=49, offset=r.pos).astype(np.float64)
     ns = int(sec) * 1_000_000_000 + int(nsec)
-    return Odometry(stamp=ns * 1e-9, position=np.array(pose[:3], np.float64), orientation=np.array(pose[3:], np.float64),
-                    angular=np.array(twist[3:], np.float64), linear=np.array(twist[:3], np.float64),
+    return Odometry(stamp=ns * 1e-9, position=v[0:3], orientation=v[3:7], angular=v[46:49], linear=v[43:46],
                     frame_id=frame_id, child_frame_id=child_frame_id, stamp_ns=ns)
