@@ -12,6 +12,7 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Quaternion, Transform, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry as OdometryMsg
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
@@ -174,8 +175,6 @@ class _Template:
     an rclpy message per command; test_wire.py checks the bytes against rclpy's serializer)."""
 
     def __init__(self, msg, n_values: int, stamped: bool):
-        from rclpy.serialization import serialize_message
-
         raw = serialize_message(msg)
         assert raw[:2] == b"\x00\x01", "little-endian CDR expected"
         self._buf = np.frombuffer(raw, np.uint8).copy()

@@ -31,6 +31,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from . import convert, params
 from ..bags import messages
 from ..interface import STREAM_BEST_EFFORT, TOPICS
+from ..tracker.wire import parse_odometry
 from .params import StartupError  # noqa: F401  (the one start-up error type)
 from .process import Registered, qos_profile
 
@@ -132,8 +133,6 @@ class TrackerNode(Registered, Node):
         qos = BEST_EFFORT if p["odom_best_effort"] else qos_profile(TOPICS["odom"].qos)
         # raw, parsed by tracker.wire.parse_odometry, and commands published as CDR built from templates: rclpy's
         # message conversion each way was 0.2 ms of a 0.5 ms callback (docs/reliability.md, latency)
-        from ..tracker.wire import parse_odometry
-        self._parse_odometry = parse_odometry
         self._wrench_cdr = convert.WrenchStampedCDR(self.body_frame)
         self._rotor_cdr = convert.RotorCDR(system.action_dim, system.actuator_label) if self.pub_rotors else None
         self.sub_odom = self.create_subscription(Odometry, TOPICS["odom"].name, self.on_odom, qos, raw=True)
@@ -198,7 +197,7 @@ class TrackerNode(Registered, Node):
         if self.adopter.pending:
             self.adopt_pending()
         try:
-            odom = self._parse_odometry(data)
+            odom = parse_odometry(data)
         except ValueError:  # WireError: not the layout the reader knows; rclpy's deserialiser decides (raises if bad)
             odom = messages.odometry_from_msg(deserialize_message(data, Odometry))
         cmd, kind = self.core.on_odometry(odom, self._now())

@@ -15,7 +15,7 @@ import struct
 
 import numpy as np
 
-from .inputs import ReferenceTrajectory
+from .inputs import Odometry, ReferenceTrajectory
 
 
 class WireError(ValueError):
@@ -146,14 +146,12 @@ def _fast(r: _Reader, i, n, times, pos, quats, lin, ang, lin_acc, ang_acc) -> bo
 # --- odometry (the tracker's raw `odom` subscription) ------------------------------------------------
 
 
-def parse_odometry(data) -> "Odometry":
+def parse_odometry(data) -> Odometry:
     """CDR bytes of a nav_msgs/Odometry -> tracker.inputs.Odometry, as
     bags.messages.odometry_from_msg(deserialize_message(data)) gives, bit for bit (test/test_wire.py), in a few
     microseconds: rclpy's own conversion builds both 36-element covariances as Python objects on every message
     (0.08 ms of the tracker's 100 Hz callback; issue 16 §5). The covariances are skipped, not read. WireError if
     the bytes are not a well-formed Odometry."""
-    from .inputs import Odometry
-
     if len(data) < 4 or data[0] != 0 or data[1] not in (0, 1):
         raise WireError("not a plain CDR payload (encapsulation header 00 00 or 00 01 expected)")
     r = _Reader(data, little=data[1] == 1)
