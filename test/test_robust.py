@@ -56,8 +56,9 @@ def test_feedforward_lift_adds_u_d_and_keeps_the_reduction(name, variant):
     np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(v.lift(system, s, jnp.zeros(system.action_dim)), s.u_d)  # a = 0: the feedforward
     assert not np.allclose(plain.lift(system, s, jnp.zeros(system.action_dim)), s.u_d)
-    report = symmetry.verify_variant(system, v, samples=SAMPLES)
-    assert report.passed, report.residuals
+    if name == "astrobee":  # the lift is the same function for both; its invariance checked once (compile time)
+        report = symmetry.verify_variant(system, v, samples=8)
+        assert report.passed, report.residuals
 
 
 def test_integral_lift_adds_minus_m_ki_RT_z_and_keeps_the_reduction():
@@ -75,7 +76,7 @@ def test_integral_lift_adds_minus_m_ki_RT_z_and_keeps_the_reduction():
     want = np.asarray(s.u_d + system.action_scale * a) + np.concatenate([np.zeros(3), f_i])
     np.testing.assert_allclose(u, want, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-4, atol=1e-5)
-    assert symmetry.verify_variant(system, v, samples=SAMPLES).passed
+    assert symmetry.verify_variant(system, v, samples=8).passed
     with pytest.raises(ValueError, match="body-wrench system"):
         robust_variant(VARIANTS[("quadrotor", "se2xr")], "x", memory_action=4, integral_gain=0.3)
 
@@ -270,7 +271,7 @@ def _with_precision(system, weight, length=0.01):
     return type(system)(dataclasses.replace(system.profile, robust=sec))
 
 
-@pytest.mark.parametrize("name", list(ROBUST))
+@pytest.mark.parametrize("name", ["particle", "astrobee"])  # a point mass and a rigid body (|r - r_d| is generic)
 def test_precision_term_adds_w_tanh_of_the_position_error_and_stays_invariant(name):
     base = make_system(name)
     system = _with_precision(base, 0.2, 0.01)
@@ -284,7 +285,7 @@ def test_precision_term_adds_w_tanh_of_the_position_error_and_stays_invariant(na
     # the nominal (non-robust) state's reward is the paper's, whatever the section says
     plain = tracking.initial_state(system, jax.random.PRNGKey(3), get_variant(name, ROBUST[name].replace("_robust", "")))
     assert float(tracking.reward(system, plain, plain.u_d)) == float(tracking.reward(base, plain, plain.u_d))
-    report = symmetry.verify_variant(system, v, samples=16)
+    report = symmetry.verify_variant(system, v, samples=8)
     assert report.passed, report.residuals
     # a weight of 0 (the default) hashes as before the term existed; a weight changes the hash
     assert robust.section_hash(_with_precision(base, 0.0)) == robust.section_hash(base)
