@@ -33,6 +33,15 @@ def _rclpy_setup(name):
     return rclpy, _rclpy, node, QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
 
 
+def take(wait_set, sub, timeout_ns: int):
+    """One message of `sub` through the raw rcl wait set (no executor), or None if none came within timeout_ns."""
+    wait_set.clear_entities()
+    wait_set.add_subscription(sub.handle)
+    wait_set.wait(timeout_ns)
+    info = sub.handle.take_message(sub.msg_type, False) if wait_set.get_ready_entities("subscription") else None
+    return None if info is None else info[0]
+
+
 def echo_main():
     from geometry_msgs.msg import WrenchStamped
     from nav_msgs.msg import Odometry
@@ -43,17 +52,13 @@ def echo_main():
     wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
     deadline = time.monotonic() + 600
     while time.monotonic() < deadline:
-        wait_set.clear_entities()
-        wait_set.add_subscription(sub.handle)
-        wait_set.wait(100_000_000)
-        if wait_set.get_ready_entities("subscription"):
-            info = sub.handle.take_message(sub.msg_type, False)
-            if info is not None:
-                if info[0].header.frame_id == "stop":
-                    return 0
-                out = WrenchStamped()
-                out.header.stamp = info[0].header.stamp
-                pub.publish(out)
+        msg = take(wait_set, sub, 100_000_000)
+        if msg is not None:
+            if msg.header.frame_id == "stop":
+                return 0
+            out = WrenchStamped()
+            out.header.stamp = msg.header.stamp
+            pub.publish(out)
     return 1
 
 
@@ -72,11 +77,8 @@ def round_trips(pub, sub, wait_set, msgs, answer_index, rate: float | None = Non
         pub.publish(msg)
         got = None
         while got is None:
-            wait_set.clear_entities()
-            wait_set.add_subscription(sub.handle)
-            wait_set.wait(1_000_000_000)
-            info = sub.handle.take_message(sub.msg_type, False) if wait_set.get_ready_entities("subscription") else None
-            if info is not None and answer_index(info[0]) == k:
+            answer = take(wait_set, sub, 1_000_000_000)
+            if answer is not None and answer_index(answer) == k:
                 got = time.perf_counter() - sent
             elif time.perf_counter() - sent > timeout:
                 break  # lost

@@ -214,16 +214,14 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
 
 def _take_all(sub, node, _rclpy, wait_s):
     """Every message waiting on `sub`, after waiting up to wait_s for at least one more (no executor)."""
+    from rcl_floor import take
+
     out, end = [], time.perf_counter() + wait_s
     wait_set = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, node.context.handle)
     while time.perf_counter() < end:
-        wait_set.clear_entities()
-        wait_set.add_subscription(sub.handle)
-        wait_set.wait(100_000_000)
-        if wait_set.get_ready_entities("subscription"):
-            info = sub.handle.take_message(sub.msg_type, False)
-            if info is not None:
-                out.append(info[0])
+        msg = take(wait_set, sub, 100_000_000)
+        if msg is not None:
+            out.append(msg)
     return out
 
 

@@ -349,17 +349,8 @@ def _with_memory(observe):
     return observe_robust
 
 
-def _integral_force(system, s, gain: float):
-    """(0, 0, 0, -m k_i R^T z): a fixed integral force on a body-wrench system (z the memory's world integral; a
-    state without memory yet is one whose memory is being initialised, z_0 = 0)."""
-    if s.memory is None:
-        return jnp.zeros(6, jnp.float32)
-    f = -system.mass * gain * (s.x.R.T @ s.memory.integral)
-    return jnp.concatenate([jnp.zeros(3, f.dtype), f])
-
-
 def robust_variant(base: Variant, name: str, group: Group | None = None, memory_action: int = 0,
-                   feedforward: bool = False, integral_gain: float = 0.0) -> Variant:
+                   feedforward: bool = False) -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
     The memory layout follows the shipped profile (`memory_action` = a_prev's size, 0 without it).
 
@@ -372,15 +363,6 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, memory_
     lift, action_map = (lift_add_reference, action_map_subtract_reference) if feedforward else (base.lift,
                                                                                                base.action_map)
     described = "; lift u = π̃ + u_d" if feedforward else ""
-    if integral_gain:
-        # integral_gain k_i [1/s^3]: the lift adds the body force -m k_i R^T z (Astrobee's wrench (mu, f)); R^T z is
-        # invariant under SE(3) (z rotates with R), so the lift stays equivariant and the reduction exact
-        if base.system != "astrobee":
-            raise ValueError("integral_gain: a body-wrench system (astrobee) only")
-        plain_lift, plain_map = lift, action_map
-        lift = lambda system, s, a: plain_lift(system, s, a) + _integral_force(system, s, integral_gain)  # noqa: E731
-        action_map = lambda system, s, u: plain_map(system, s, u - _integral_force(system, s, integral_gain))  # noqa: E731
-        described += f"; integral force -m {integral_gain:g} R^T z in the lift"
     return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
                    action_map, base.description + "; robust: randomised plant, world disturbance, memory "
                    "(z, a_prev)" + described, full_reduction=False, robust=True)
@@ -407,8 +389,8 @@ register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust",
 register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", memory_action=6, feedforward=True))
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", memory_action=4,
                                feedforward=True))
-# A fixed integral force in the lift (robust_variant(..., integral_gain=0.3), "se3_robust_i") was trained once and
-# failed (half the episodes terminated: docs/robust_training.md); it is not registered.
+# A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
+# terminated: docs/robust_training.md); it was removed.
 
 
 def robust_variants(system: str | None = None) -> list[Variant]:

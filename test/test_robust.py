@@ -61,26 +61,6 @@ def test_feedforward_lift_adds_u_d_and_keeps_the_reduction(name, variant):
         assert report.passed, report.residuals
 
 
-def test_integral_lift_adds_minus_m_ki_RT_z_and_keeps_the_reduction():
-    from eqtrack_ros.variants import VARIANTS
-
-    system = make_system("astrobee")
-    v = robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_i", memory_action=6, feedforward=True,
-                       integral_gain=0.3)
-    s = tracking.initial_state(system, jax.random.PRNGKey(6), v)
-    z = jnp.array([0.3, -0.2, 0.1], jnp.float32)
-    s = dataclasses.replace(s, memory=dataclasses.replace(s.memory, integral=z))
-    a = jnp.linspace(-0.5, 0.5, system.action_dim)
-    u = v.lift(system, s, a)
-    f_i = -system.mass * 0.3 * (np.asarray(s.x.R).T @ np.asarray(z))
-    want = np.asarray(s.u_d + system.action_scale * a) + np.concatenate([np.zeros(3), f_i])
-    np.testing.assert_allclose(u, want, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-4, atol=1e-5)
-    assert symmetry.verify_variant(system, v, samples=8).passed
-    with pytest.raises(ValueError, match="body-wrench system"):
-        robust_variant(VARIANTS[("quadrotor", "se2xr")], "x", memory_action=4, integral_gain=0.3)
-
-
 def test_verify_fails_when_the_group_does_not_rotate_the_disturbance():
     system = make_system("astrobee")
     v = get_variant("astrobee", "se3_robust")

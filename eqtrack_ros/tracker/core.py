@@ -166,7 +166,10 @@ class TrackerCore:
             leaves, self._memory_def = jax.tree_util.tree_flatten(self._memory_template)
             self._memory_sizes = [int(a.size) for a in leaves]
             self._memory_shapes = [a.shape for a in leaves]
-        self.memory = self._memory_template
+        # the step's input vector, reused: pose [0:13], the memory's fresh flag [13], its leaves [14:]; the memory
+        # lives there between steps (each step's output tail is copied in), `memory` unflattens it on demand
+        self._input = np.zeros(14 + sum(getattr(self, "_memory_sizes", ())), np.float32)
+        self._reset_memory_values()
 
         def law(position, orientation, angular, linear, x_d, u_d, *mem):
             # mem: (memory, fresh) for a controller with memory: fresh -> memory_init(s), then the command, then
@@ -229,7 +232,6 @@ class TrackerCore:
         self._actions = jax.jit(actions)
         m = system.action_dim
         self._slices = (slice(0, m), slice(m, m + 3), slice(m + 3, m + 6), m + 6)  # u, mu, f, ok in the output
-        self._input = np.zeros(14 + sum(getattr(self, "_memory_sizes", ())), np.float32)  # reused every step
         self._warm_up()
         if warm_feasibility:
             self.warm_up_feasibility()
@@ -256,7 +258,7 @@ class TrackerCore:
         self._failsafe_seq = 0  # failsafe commands since the last accepted odometry
         self._last_good_time = None  # caller's steady clock
         self._memory_fresh = True  # the next control step starts the memory afresh (memory_init)
-        self.memory = self._memory_template  # host copy of the controller's memory (None: stateless)
+        self._reset_memory_values()
 
     def reset_memory(self) -> None:
         """Start the controller's memory afresh at the next control step (a new reference, a failsafe)."""
@@ -264,19 +266,28 @@ class TrackerCore:
             self.counters.memory_resets += 1
         self._memory_fresh = True
 
-    def _mem(self):
-        return (self.memory, np.bool_(self._memory_fresh)) if self.has_memory else ()
+    def _reset_memory_values(self) -> None:
+        """The memory's values back to the template's (reset(); the first step after it is fresh anyway)."""
+        if self.has_memory and getattr(self, "_input", None) is not None:
+            self._input[14:] = np.concatenate([np.ravel(a) for a in jax.tree_util.tree_leaves(self._memory_template)])
+
+    @property
+    def memory(self):
+        """Host copy of the controller's memory as its pytree (None: stateless)."""
+        if not self.has_memory:
+            return None
+        leaves, k = [], 14
+        for size, shape in zip(self._memory_sizes, self._memory_shapes):
+            leaves.append(self._input[k:k + size].reshape(shape).copy())
+            k += size
+        return jax.tree_util.tree_unflatten(self._memory_def, leaves)
 
     def _step_input(self, position, orientation, angular, linear) -> np.ndarray:
-        """The packed step's input vector: pose, then (a controller with memory) fresh flag and memory leaves."""
+        """The packed step's input vector: pose and the fresh flag written in; the memory's leaves are there."""
         v = self._input
         v[0:3], v[3:7], v[7:10], v[10:13] = position, orientation, angular, linear
         if self.has_memory:
             v[13] = 1.0 if self._memory_fresh else 0.0
-            k = 14
-            for a, size in zip(jax.tree_util.tree_leaves(self.memory), self._memory_sizes):
-                v[k:k + size] = np.ravel(a)
-                k += size
         return v
 
     def _warm_up(self):
@@ -489,11 +500,7 @@ class TrackerCore:
         if self.has_memory:  # carried to the next step; a non-finite output starts it afresh
             rest = out[sok + 1:]
             if ok and np.isfinite(rest).all():
-                leaves, k = [], 0
-                for size, shape in zip(self._memory_sizes, self._memory_shapes):
-                    leaves.append(rest[k:k + size].astype(np.float32).reshape(shape))
-                    k += size
-                self.memory = jax.tree_util.tree_unflatten(self._memory_def, leaves)
+                self._input[14:] = rest  # float32 values held in float64: exact
                 self._memory_fresh = False
             else:
                 self.reset_memory()
