@@ -20,7 +20,7 @@ $(STAMP): setup.py setup.cfg package.xml
 # Everything (what CI runs), and the in-process part: no ROS processes, no DDS, no colcon (the `ros` marker,
 # set by test/conftest.py).
 test: $(STAMP)
-	$(VPY) -m pytest -q test
+	$(VPY) -m pytest -q --durations=25 test
 
 # test-fast runs on every core (pytest-xdist, one module per worker: module fixtures are built once) with a
 # persistent JAX compile cache of its own (.cache/jax-tests; safe to delete, `make clean` does): most of the

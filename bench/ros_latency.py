@@ -104,7 +104,8 @@ def rcl_floor(rate_hz, duration):
         return json.loads(out.read_text())
 
 
-def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl"):
+def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl",
+                  prewarm_lead=0.0):
     """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
 
     probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
@@ -131,7 +132,8 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     ctrl = controller_for(system_name)
     cmd = ([sys.executable, __file__, "--echo-node"] if echo else
            [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"]
-           + (["-p", f"log_bag:={log_bag}"] if log_bag else []))
+           + (["-p", f"log_bag:={log_bag}"] if log_bag else [])
+           + (["-p", f"prewarm_lead:={prewarm_lead!r}"] if prewarm_lead else []))
     env = {**os.environ, **({"EQTRACK_EXECUTOR": tracker_executor} if tracker_executor else {})}
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
                                env=env)
@@ -207,9 +209,15 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     inside = {k: float(last[k]) for k in ("latency_ms.p50", "latency_ms.p99", "latency_ms.max")
               if last.get(k)}  # the tracker's own on_odom time (its last 1000 answers)
     return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
-            "executor": tracker_executor or "default", "probe": probe, "tracker_callback_ms": inside,
+            "executor": tracker_executor or "default", "probe": probe, "prewarm_lead_s": prewarm_lead,
+            "tracker_callback_ms": inside,
             "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
             "missed_periods": missed, "odometry_sent": n, "answered": answered}
+
+
+def _label(system, run):
+    return (f"{system}/{run['executor']}/{run['probe']} probe"
+            + (f"/prewarm {run['prewarm_lead_s'] * 1e3:g} ms" if run["prewarm_lead_s"] else ""))
 
 
 def _take_all(sub, node, _rclpy, wait_s):
@@ -251,6 +259,11 @@ def main():
     ap.add_argument("--probes", nargs="+", default=["rcl"], choices=["rcl", "executor"],
                     help="latency: this side of the round trip (bench_latency): the floor's own raw-rcl probe (default), "
                          "or the earlier executor-thread probe")
+    ap.add_argument("--prewarm-leads", nargs="+", type=float, default=[0.0],
+                    help="latency: the tracker's prewarm_lead [s] per run (0 = off, its default)")
+    ap.add_argument("--rounds", type=int, default=1,
+                    help="latency: repeat (floor, every tracker run) this many times; ratios are per round, "
+                         "p99_over_floor is their median")
     ap.add_argument("--no-floor", action="store_true", help="latency: skip the raw rcl floor (bench/rcl_floor.py)")
     ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
     ap.add_argument("--rates", nargs="+", type=float, default=None,
@@ -277,24 +290,37 @@ def main():
 
         rclpy.init()
         try:
-            res["latency"] = {}
-            for s in args.latency_systems:
-                control_rate = 1.0 / make_system(s).dt
-                rates = sorted(set(args.rates) if args.rates else {control_rate, 100.0})
-                with tempfile.TemporaryDirectory() as tmp:
-                    res["latency"][s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
-                                                       log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}") if args.log_bag
-                                                       else "")
-                                         for r in rates for e in args.executors for pr in args.probes]
-                print(json.dumps(res["latency"][s], indent=1), flush=True)
-            if not args.no_floor:  # the transport floor in the same invocation, at 100 Hz, and the ratio to it
-                floor = rcl_floor(100.0, args.duration)
-                res["rcl_floor_100hz"] = floor
-                fp99 = floor["runs"][-1]["round_trip_ms"]["p99"]
-                res["p99_over_floor"] = {f"{s}/{r['executor']}/{r['probe']} probe": r["latency_ms"]["p99"] / fp99
-                                         for s, runs in res["latency"].items() for r in runs if r["rate_hz"] == 100.0}
-                print(json.dumps({"rcl_floor_100hz": floor, "p99_over_floor": res["p99_over_floor"]}, indent=1),
-                      flush=True)
+            # rounds: the floor, then every tracker configuration, then the floor's ratio for that round. On a
+            # shared VM the tails drift between minutes (floor p99 1.7-3.2 ms across one session), so the ratio is
+            # taken against the floor measured next to it, and the median over rounds is reported
+            res["latency"], res["rounds"] = {}, []
+            for r_i in range(args.rounds):
+                floor = None if args.no_floor else rcl_floor(100.0, args.duration)
+                runs = {}
+                for s in args.latency_systems:
+                    control_rate = 1.0 / make_system(s).dt
+                    rates = sorted(set(args.rates) if args.rates else {control_rate, 100.0})
+                    with tempfile.TemporaryDirectory() as tmp:
+                        runs[s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
+                                                 log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}-{w:g}")
+                                                 if args.log_bag else "", prewarm_lead=w)
+                                   for r in rates for e in args.executors for pr in args.probes
+                                   for w in args.prewarm_leads]
+                    res["latency"].setdefault(s, []).extend(runs[s])
+                    print(json.dumps(runs[s], indent=1), flush=True)
+                if floor is not None:  # the transport floor at 100 Hz, and each run's p99 over it
+                    fp99 = floor["runs"][-1]["round_trip_ms"]["p99"]
+                    ratios = {_label(s, r): r["latency_ms"]["p99"] / fp99
+                              for s, rs in runs.items() for r in rs if r["rate_hz"] == 100.0}
+                    res["rounds"].append({"rcl_floor_100hz": floor, "p99_over_floor": ratios})
+                    res["rcl_floor_100hz"] = floor  # the last round's (the single-round layout of earlier runs)
+                    print(json.dumps(res["rounds"][-1], indent=1), flush=True)
+            if res["rounds"]:
+                labels = res["rounds"][0]["p99_over_floor"]
+                res["p99_over_floor"] = {k: float(np.median([r["p99_over_floor"][k] for r in res["rounds"]]))
+                                         for k in labels}
+                res["p99_over_floor_rounds"] = {k: [r["p99_over_floor"][k] for r in res["rounds"]] for k in labels}
+                print(json.dumps({"p99_over_floor (median over rounds)": res["p99_over_floor"]}, indent=1), flush=True)
             if args.echo:
                 res["latency_echo"] = bench_latency(args.latency_systems[0], 100.0, args.duration, echo=True)
                 print(json.dumps(res["latency_echo"], indent=1), flush=True)

@@ -661,3 +661,66 @@ def test_recorder_start_after_waits_for_the_reference(tmp_path):
         source.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+def test_watchdog_adopts_without_odometry_warms_and_fails_safe(tmp_path):
+    """The tracker node's timers, in-process (its callbacks called directly, no DDS): a reference is adopted
+    with no odometry at all (the worker wakes the control thread through a guard condition; nothing polls);
+    with prewarm_lead the step is warmed between odometry messages; the staleness watchdog fires only once
+    odometry stops (never before stale_timeout), then publishes the failsafe at the control rate, and fresh
+    odometry re-arms it at the timeout. Every wait is counted in callbacks (wall clock only as a hang guard)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.serialization import serialize_message
+
+    from eqtrack_ros.references.planned import planned_trajectory
+    from eqtrack_ros.ros import convert
+    from eqtrack_ros.ros.executor import LeanExecutor
+    from eqtrack_ros.ros.tracker import TrackerNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
+    stale, lead, gap = 0.3, 0.0015, 0.05
+    try:
+        params = [Parameter("system", value="quadrotor"), Parameter("controller", value="geometric"),
+                  Parameter("stale_timeout", value=stale), Parameter("prewarm_lead", value=lead)]
+        tracker = TrackerNode(context=ctx, parameter_overrides=params)
+        ex = LeanExecutor(context=ctx)
+        ex.add_node(tracker)
+
+        def spin_until(pred, guard_s=60.0):
+            end = time.monotonic() + guard_s
+            while not pred() and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.01)
+            return pred()
+
+        traj = planned_trajectory(tracker.system, seed=0, duration=5.0, start=0.0)
+        tracker.adopter.submit(serialize_message(convert.reference_msg(traj)))
+        assert spin_until(lambda: tracker.core.reference is not None), "reference not adopted without odometry"
+        assert tracker.core.counters.failsafe_commands == 0 and tracker._watchdog.is_canceled()
+
+        def odom(k):
+            i = min(k, len(traj.times) - 1)
+            return serialize_message(convert.odometry_msg(int(round(k * gap * 1e9)), traj.positions[i],
+                                                          traj.orientations[i], traj.angular[i], traj.linear[i]))
+
+        for k in range(12):  # odometry every >= 50 ms; the warm timer fires 1.5 ms before the next is due
+            last = time.monotonic()  # before the callback: the core's last good odometry time is later
+            tracker.on_odom(odom(k))
+            end = time.monotonic() + gap
+            while time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.005)
+        assert spin_until(lambda: tracker.prewarms >= 1), "never warmed"
+        assert tracker.core.counters.commands == 12 and tracker.core.mode == "tracking"
+        assert spin_until(lambda: tracker.core.counters.failsafe_commands >= 1)
+        assert time.monotonic() - last >= stale  # never early (counted from before the last odometry's callback)
+        assert tracker.core.mode == "failsafe" and tracker._watching
+        assert tracker._watchdog.timer_period_ns == int(round(tracker.system.dt * 1e9))
+        n = tracker.core.counters.failsafe_commands
+        assert spin_until(lambda: tracker.core.counters.failsafe_commands >= n + 5)  # at the control rate
+        tracker.on_odom(odom(12))
+        assert tracker.core.mode == "tracking" and not tracker._watching
+        assert tracker._watchdog.timer_period_ns == int(round(stale * 1e9))
+        tracker.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

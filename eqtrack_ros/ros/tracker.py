@@ -90,7 +90,10 @@ class TrackerNode(Registered, Node):
         self.latency_ms: list[float] = []
         # references are parsed, converted and checked in a worker thread (ReferenceAdopter), off the control
         # path; the control thread only swaps a prepared one in (TrackerCore.adopt: constant time)
-        self.adopter = ReferenceAdopter(self.core, max_points=p["max_reference_points"])
+        # the worker wakes the control thread through a guard condition when a reference is ready: adopted at once
+        # even while no odometry flows (the watchdog below does not poll)
+        self._ready_gc = self.create_guard_condition(self.adopt_pending)
+        self.adopter = ReferenceAdopter(self.core, max_points=p["max_reference_points"], on_ready=self._ready_gc.trigger)
         self.adopt_ms = self.adopt_ms_max = None  # worker time per reference message: the last one's, the worst
         self.blocked_ms_max = None  # control-thread time spent adopting (TrackerCore.adopt), the worst
 
@@ -136,8 +139,24 @@ class TrackerNode(Registered, Node):
         self._wrench_cdr = convert.WrenchStampedCDR(self.body_frame)
         self._rotor_cdr = convert.RotorCDR(system.action_dim, system.actuator_label) if self.pub_rotors else None
         self.sub_odom = self.create_subscription(Odometry, TOPICS["odom"].name, self.on_odom, qos, raw=True)
-        self.create_timer(system.dt, self.on_tick, clock=self.steady)
+        # the staleness watchdog: a timer re-armed by every accepted odometry to fire stale_timeout later, so it runs
+        # only once odometry has stopped (then at the control rate, publishing the failsafe). A free-running tick at
+        # the control rate landed, at a phase fixed for a whole flight, just before the odometry it then delayed.
+        self.stale_timeout, self.dt = p["stale_timeout"], system.dt
+        self._watchdog = self.create_timer(self.stale_timeout, self.on_tick, clock=self.steady)
+        self._watchdog.cancel()  # armed by the first accepted odometry (no failsafe before any: TrackerCore.tick)
+        self._watching = False  # True once the watchdog fired: the period is then dt
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
+        # cache warming (prewarm_lead > 0): a one-shot timer, re-armed by each odometry to fire `lead` s before the
+        # next is due, runs the step on a copy of its input (TrackerCore.warm) and serialises into a scratch buffer
+        self.prewarm_lead = p["prewarm_lead"]
+        self.prewarms = 0
+        self._arrival = None  # perf_counter at the last odometry, and the inter-arrival period's running estimate
+        self._period = None
+        self._warm_timer = None
+        if self.prewarm_lead > 0:
+            self._warm_timer = self.create_timer(1.0, self.on_prewarm, clock=self.steady)
+            self._warm_timer.cancel()
         mounted = "" if self.core.mounting is None else f"; {p['frame']} frame through the mounting transform"
         self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s; {source}{mounted})")
 
@@ -194,6 +213,13 @@ class TrackerNode(Registered, Node):
 
     def on_odom(self, data: bytes):
         t0 = time.perf_counter()
+        if self._warm_timer is not None:
+            self._last_odom = data
+            if self._arrival is not None:  # a running median-like estimate: one odd gap moves it by 1/8 of itself
+                gap = t0 - self._arrival
+                self._period = gap if self._period is None else self._period + 0.125 * (
+                    max(min(gap, 2.0 * self._period), 0.5 * self._period) - self._period)
+            self._arrival = t0
         if self.adopter.pending:
             self.adopt_pending()
         try:
@@ -205,14 +231,42 @@ class TrackerNode(Registered, Node):
         if cmd is not None:
             self.publish(cmd)
             self.latency_ms.append((time.perf_counter() - t0) * 1e3)
+            if self._watching:  # odometry is back: the watchdog's period is the staleness timeout again
+                self._watching = False
+                self._watchdog.timer_period_ns = int(round(self.stale_timeout * 1e9))
+            self._watchdog.reset()
             if len(self.latency_ms) > 5000:
                 del self.latency_ms[:2500]
             if self.pub_pose is not None and self.core.trajectory is not None:  # after the command: costs it nothing
                 position, orientation = convert.desired_pose(self.core.trajectory, cmd.stamp)
                 stamp_ns = cmd.stamp_ns if cmd.stamp_ns is not None else int(round(cmd.stamp * 1e9))
                 self.pub_pose.publish(self._pose_cdr.serialize(stamp_ns, position, orientation))
+        # warming only where odometry is periodic and slow beside the lead (a 100 Hz estimator: on; a lockstep flight's
+        # back-to-back odometry: off, a warm step there would only delay the next message)
+        if self._warm_timer is not None and self._period is not None and self._period >= 4.0 * self.prewarm_lead:
+            wait = self._arrival + self._period - self.prewarm_lead - time.perf_counter()
+            if wait > 0:  # else the next odometry is due within the lead: no time to warm
+                self._warm_timer.timer_period_ns = int(wait * 1e9)
+                self._warm_timer.reset()
+
+    def on_prewarm(self):
+        """Cache warming, `prewarm_lead` s before the next odometry is due: the callback's parse, control step and
+        serialisation run on the last message and are discarded (nothing is published, the core is unchanged)."""
+        self._warm_timer.cancel()  # one shot: the next odometry re-arms it
+        try:
+            odom = parse_odometry(self._last_odom)
+        except ValueError:
+            return
+        if self.core.warm(odom.stamp + (self._period or 0.0)):
+            self.prewarms += 1
+            if self._rotor_cdr is not None:
+                self._rotor_cdr.serialize(self.core.failsafe)
 
     def on_tick(self):
+        if not self._watching:  # stale_timeout after the last accepted odometry: from now on at the control rate
+            self._watching = True
+            self._watchdog.timer_period_ns = int(round(self.dt * 1e9))
+            self._watchdog.reset()
         # stamped with the node clock (sim time under use_sim_time), unless that clock stands still at the last
         # odometry (a paused sim): then never an odometry stamp (TrackerCore.failsafe_stamp_ns)
         if self.adopter.pending:
@@ -282,8 +336,9 @@ class ReferenceAdopter:
     submit() runs in the executor (any executor: it only queues the bytes); references are adopted in the
     order they arrived; when more than `depth` wait, the oldest waiting is dropped (counted: superseded)."""
 
-    def __init__(self, core, max_points: int, depth: int = 4):
+    def __init__(self, core, max_points: int, depth: int = 4, on_ready=None):
         self.core, self.max_points, self.depth = core, max_points, depth
+        self.on_ready = on_ready  # called in the worker after each prepared reference (the node's guard condition)
         self._todo = collections.deque()
         self._done = collections.deque()  # (PreparedReference, worker seconds); deque appends/pops are atomic
         self._wake = threading.Condition()
@@ -355,6 +410,11 @@ class ReferenceAdopter:
             t0 = time.perf_counter()
             prepared = self.prepare(data)
             self._done.append((prepared, time.perf_counter() - t0))
+            if self.on_ready is not None:
+                try:
+                    self.on_ready()
+                except Exception:  # noqa: BLE001 - the node is going (its guard condition destroyed): nothing to wake
+                    pass
 
 
 def main(args=None):
