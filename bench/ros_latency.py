@@ -104,8 +104,7 @@ def rcl_floor(rate_hz, duration):
         return json.loads(out.read_text())
 
 
-def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl",
-                  prewarm_lead=0.0):
+def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl"):
     """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
 
     probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
@@ -132,8 +131,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     ctrl = controller_for(system_name)
     cmd = ([sys.executable, __file__, "--echo-node"] if echo else
            [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"]
-           + (["-p", f"log_bag:={log_bag}"] if log_bag else [])
-           + (["-p", f"prewarm_lead:={prewarm_lead!r}"] if prewarm_lead else []))
+           + (["-p", f"log_bag:={log_bag}"] if log_bag else []))
     env = {**os.environ, **({"EQTRACK_EXECUTOR": tracker_executor} if tracker_executor else {})}
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
                                env=env)
@@ -209,15 +207,13 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     inside = {k: float(last[k]) for k in ("latency_ms.p50", "latency_ms.p99", "latency_ms.max")
               if last.get(k)}  # the tracker's own on_odom time (its last 1000 answers)
     return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
-            "executor": tracker_executor or "default", "probe": probe, "prewarm_lead_s": prewarm_lead,
-            "tracker_callback_ms": inside,
+            "executor": tracker_executor or "default", "probe": probe, "tracker_callback_ms": inside,
             "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
             "missed_periods": missed, "odometry_sent": n, "answered": answered}
 
 
 def _label(system, run):
-    return (f"{system}/{run['executor']}/{run['probe']} probe"
-            + (f"/prewarm {run['prewarm_lead_s'] * 1e3:g} ms" if run["prewarm_lead_s"] else ""))
+    return f"{system}/{run['executor']}/{run['probe']} probe"
 
 
 def _take_all(sub, node, _rclpy, wait_s):
@@ -259,8 +255,6 @@ def main():
     ap.add_argument("--probes", nargs="+", default=["rcl"], choices=["rcl", "executor"],
                     help="latency: this side of the round trip (bench_latency): the floor's own raw-rcl probe (default), "
                          "or the earlier executor-thread probe")
-    ap.add_argument("--prewarm-leads", nargs="+", type=float, default=[0.0],
-                    help="latency: the tracker's prewarm_lead [s] per run (0 = off, its default)")
     ap.add_argument("--rounds", type=int, default=1,
                     help="latency: repeat (floor, every tracker run) this many times; ratios are per round, "
                          "p99_over_floor is their median")
@@ -302,10 +296,9 @@ def main():
                     rates = sorted(set(args.rates) if args.rates else {control_rate, 100.0})
                     with tempfile.TemporaryDirectory() as tmp:
                         runs[s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
-                                                 log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}-{w:g}")
-                                                 if args.log_bag else "", prewarm_lead=w)
-                                   for r in rates for e in args.executors for pr in args.probes
-                                   for w in args.prewarm_leads]
+                                                 log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}")
+                                                 if args.log_bag else "")
+                                   for r in rates for e in args.executors for pr in args.probes]
                     res["latency"].setdefault(s, []).extend(runs[s])
                     print(json.dumps(runs[s], indent=1), flush=True)
                 if floor is not None:  # the transport floor at 100 Hz, and each run's p99 over it

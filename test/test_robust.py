@@ -389,33 +389,6 @@ def test_tracker_carries_the_memory_and_resets_it_on_a_new_reference_and_after_a
     assert c.compile_count() == 2
 
 
-def test_warming_the_step_changes_nothing(core):
-    """TrackerCore.warm (the node's prewarm_lead) runs the compiled step on a copy of its input: the same commands,
-    memory and counters as a core that never warmed, in every mode, and nothing compiled."""
-    system, controller, c = core
-    traj = planned.planned_trajectory(system, seed=1, duration=4.0)
-    plain = TrackerCore(system, controller, RuntimeConfig(stale_timeout=0.2))
-    dt, off = system.dt, np.array([0.05, -0.02, 0.03])
-    c.reset()
-    assert not c.warm(traj.start)  # nothing to warm before the first odometry
-    for core_ in (c, plain):
-        core_.on_odometry(_odom(traj, 0, traj.start - 10 * dt, off), now=0.0)  # hold_initial, no reference yet
-        assert core_.set_reference(traj)[0]
-    compiles = c.compile_count()
-    for k in range(1, 12):
-        stamp = traj.start + (k - 3) * dt  # pre_start first, then tracking
-        assert c.warm(stamp)
-        assert c.warm(stamp + 0.5 * dt)
-        a, _ = c.on_odometry(_odom(traj, k, stamp, off), now=k * dt)
-        b, _ = plain.on_odometry(_odom(traj, k, stamp, off), now=k * dt)
-        assert a.mode == b.mode
-        np.testing.assert_array_equal(a.u, b.u)
-        for x, y in zip(jax.tree_util.tree_leaves(c.memory), jax.tree_util.tree_leaves(plain.memory)):
-            np.testing.assert_array_equal(x, y)
-    assert c.counters.commands == plain.counters.commands == 12
-    assert c.compile_count() == compiles
-
-
 def test_tracker_warns_beyond_the_envelope(core):
     system, _, c = core
     c.reset()

@@ -663,10 +663,10 @@ def test_recorder_start_after_waits_for_the_reference(tmp_path):
         rclpy.shutdown(context=ctx)
 
 
-def test_watchdog_adopts_without_odometry_warms_and_fails_safe(tmp_path):
+def test_watchdog_adopts_without_odometry_and_fails_safe(tmp_path):
     """The tracker node's timers, in-process (its callbacks called directly, no DDS): a reference is adopted
     with no odometry at all (the worker wakes the control thread through a guard condition; nothing polls);
-    with prewarm_lead the step is warmed between odometry messages; the staleness watchdog fires only once
+    the staleness watchdog never fires while odometry flows, fires only once
     odometry stops (never before stale_timeout), then publishes the failsafe at the control rate, and fresh
     odometry re-arms it at the timeout. Every wait is counted in callbacks (wall clock only as a hang guard)."""
     import rclpy
@@ -680,10 +680,10 @@ def test_watchdog_adopts_without_odometry_warms_and_fails_safe(tmp_path):
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=int(ros_env()["ROS_DOMAIN_ID"]))
-    stale, lead, gap = 0.3, 0.0015, 0.05
+    stale, gap = 0.3, 0.05
     try:
         params = [Parameter("system", value="quadrotor"), Parameter("controller", value="geometric"),
-                  Parameter("stale_timeout", value=stale), Parameter("prewarm_lead", value=lead)]
+                  Parameter("stale_timeout", value=stale)]
         tracker = TrackerNode(context=ctx, parameter_overrides=params)
         ex = LeanExecutor(context=ctx)
         ex.add_node(tracker)
@@ -704,15 +704,22 @@ def test_watchdog_adopts_without_odometry_warms_and_fails_safe(tmp_path):
             return serialize_message(convert.odometry_msg(int(round(k * gap * 1e9)), traj.positions[i],
                                                           traj.orientations[i], traj.angular[i], traj.linear[i]))
 
-        for k in range(12):  # odometry every >= 50 ms; the warm timer fires 1.5 ms before the next is due
+        late = 0  # gaps a loaded machine stretched past the stale timeout (0 on any machine that keeps up)
+        for k in range(12):  # odometry every >= 50 ms (well inside the stale timeout): the watchdog never fires
             last = time.monotonic()  # before the callback: the core's last good odometry time is later
             tracker.on_odom(odom(k))
             end = time.monotonic() + gap
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.005)
-        assert spin_until(lambda: tracker.prewarms >= 1), "never warmed"
-        assert tracker.core.counters.commands == 12 and tracker.core.mode == "tracking"
-        assert spin_until(lambda: tracker.core.counters.failsafe_commands >= 1)
+            if time.monotonic() - last < stale:
+                assert not tracker._watching, "the watchdog fired while odometry was flowing"
+            else:
+                late += 1
+        assert tracker.core.counters.commands == 12
+        if not late:
+            assert tracker.core.mode == "tracking" and tracker.core.counters.failsafe_commands == 0
+        n0 = tracker.core.counters.failsafe_commands
+        assert spin_until(lambda: tracker.core.counters.failsafe_commands >= n0 + 1)
         assert time.monotonic() - last >= stale  # never early (counted from before the last odometry's callback)
         assert tracker.core.mode == "failsafe" and tracker._watching
         assert tracker._watchdog.timer_period_ns == int(round(tracker.system.dt * 1e9))

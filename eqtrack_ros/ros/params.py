@@ -163,9 +163,6 @@ TRACKER = (
           "before their points are read"),
     Param("frame", "", "string", "the vehicle's rotor layout if not the profile's: '' (the profile's), 'plus', or 'x' "
           "(quadrotor X frame, PX4 rotor order): odom, reference and commands are converted (docs/rotor_geometry.md)"),
-    Param("prewarm_lead", 0.0, "double", "s: run the control step on a copy of its input this long before the next "
-          "odometry is due (period measured from arrivals), so the message finds it in cache; 0 = off "
-          "(docs/reliability.md, latency)"),
     Param("publish_desired_pose", True, "bool", "publish the reference's desired pose at each control step "
           "(desired_pose) and its planned path once per reference (planned_path), for RViz / Foxglove"),
 )

@@ -147,16 +147,6 @@ class TrackerNode(Registered, Node):
         self._watchdog.cancel()  # armed by the first accepted odometry (no failsafe before any: TrackerCore.tick)
         self._watching = False  # True once the watchdog fired: the period is then dt
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
-        # cache warming (prewarm_lead > 0): a one-shot timer, re-armed by each odometry to fire `lead` s before the
-        # next is due, runs the step on a copy of its input (TrackerCore.warm) and serialises into a scratch buffer
-        self.prewarm_lead = p["prewarm_lead"]
-        self.prewarms = 0
-        self._arrival = None  # perf_counter at the last odometry, and the inter-arrival period's running estimate
-        self._period = None
-        self._warm_timer = None
-        if self.prewarm_lead > 0:
-            self._warm_timer = self.create_timer(1.0, self.on_prewarm, clock=self.steady)
-            self._warm_timer.cancel()
         mounted = "" if self.core.mounting is None else f"; {p['frame']} frame through the mounting transform"
         self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s; {source}{mounted})")
 
@@ -213,13 +203,6 @@ class TrackerNode(Registered, Node):
 
     def on_odom(self, data: bytes):
         t0 = time.perf_counter()
-        if self._warm_timer is not None:
-            self._last_odom = data
-            if self._arrival is not None:  # a running median-like estimate: one odd gap moves it by 1/8 of itself
-                gap = t0 - self._arrival
-                self._period = gap if self._period is None else self._period + 0.125 * (
-                    max(min(gap, 2.0 * self._period), 0.5 * self._period) - self._period)
-            self._arrival = t0
         if self.adopter.pending:
             self.adopt_pending()
         try:
@@ -241,26 +224,6 @@ class TrackerNode(Registered, Node):
                 position, orientation = convert.desired_pose(self.core.trajectory, cmd.stamp)
                 stamp_ns = cmd.stamp_ns if cmd.stamp_ns is not None else int(round(cmd.stamp * 1e9))
                 self.pub_pose.publish(self._pose_cdr.serialize(stamp_ns, position, orientation))
-        # warming only where odometry is periodic and slow beside the lead (a 100 Hz estimator: on; a lockstep flight's
-        # back-to-back odometry: off, a warm step there would only delay the next message)
-        if self._warm_timer is not None and self._period is not None and self._period >= 4.0 * self.prewarm_lead:
-            wait = self._arrival + self._period - self.prewarm_lead - time.perf_counter()
-            if wait > 0:  # else the next odometry is due within the lead: no time to warm
-                self._warm_timer.timer_period_ns = int(wait * 1e9)
-                self._warm_timer.reset()
-
-    def on_prewarm(self):
-        """Cache warming, `prewarm_lead` s before the next odometry is due: the callback's parse, control step and
-        serialisation run on the last message and are discarded (nothing is published, the core is unchanged)."""
-        self._warm_timer.cancel()  # one shot: the next odometry re-arms it
-        try:
-            odom = parse_odometry(self._last_odom)
-        except ValueError:
-            return
-        if self.core.warm(odom.stamp + (self._period or 0.0)):
-            self.prewarms += 1
-            if self._rotor_cdr is not None:
-                self._rotor_cdr.serialize(self.core.failsafe)
 
     def on_tick(self):
         if not self._watching:  # stale_timeout after the last accepted odometry: from now on at the control rate

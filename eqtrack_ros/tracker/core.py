@@ -512,23 +512,6 @@ class TrackerCore:
         u, mu, f = self._to_vehicle(np.clip(u, self.lower, self.upper), mu, f)
         return Command(odom.stamp, u, mu, f, mode, stamp_ns), warn
 
-    def warm(self, stamp: float) -> bool:
-        """Run the compiled control step once on a copy of the current input, for odometry at `stamp`, and
-        discard the result: nothing in the core changes (memory, counters, mode). The tracker node calls it
-        just before the next odometry is due (parameter prewarm_lead) so that the message finds the step's code
-        and data in cache (docs/reliability.md, latency). False (nothing run) before the first odometry."""
-        if self._first_pose is None:
-            return False
-        v = self._input.copy()
-        mode, hold = self.desired_mode(stamp)
-        if hold is None:
-            tau = np.float32(stamp - self.trajectory.start)
-            out = self._track_step(self._packed.window(tau), tau, v)
-        else:
-            out = self._hold_step(v, *hold)
-        np.asarray(out)
-        return True
-
     def desired_mode(self, t: float):
         """(mode, hold point (x_d, u_d) or None when tracking the reference) at odometry time t."""
         if self.reference is None:

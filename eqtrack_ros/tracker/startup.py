@@ -106,10 +106,6 @@ def check_values(p: dict) -> None:
     period = p["diagnostics_period"]
     if not (math.isfinite(period) and period > 0):
         raise StartupError(f"parameter 'diagnostics_period' must be a finite number of seconds > 0, got {period}")
-    lead = p["prewarm_lead"]
-    if not (math.isfinite(lead) and 0.0 <= lead < 1.0):
-        raise StartupError(f"parameter 'prewarm_lead' must be a finite number of seconds, 0 <= lead < 1 (0 = off), "
-                           f"got {lead}")
     # lazy: imports jax (start-up time of this module)
     from ..systems.mounting import FRAMES
 
