@@ -104,7 +104,8 @@ def rcl_floor(rate_hz, duration):
         return json.loads(out.read_text())
 
 
-def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl"):
+def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl",
+                  tracker_params=()):
     """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
 
     probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
@@ -131,7 +132,8 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     ctrl = controller_for(system_name)
     cmd = ([sys.executable, __file__, "--echo-node"] if echo else
            [str(BIN / "tracker"), "--ros-args", "-p", f"system:={system_name}", "-p", f"controller:={ctrl}"]
-           + (["-p", f"log_bag:={log_bag}"] if log_bag else []))
+           + (["-p", f"log_bag:={log_bag}"] if log_bag else [])
+           + [a for p in tracker_params for a in ("-p", p)])
     env = {**os.environ, **({"EQTRACK_EXECUTOR": tracker_executor} if tracker_executor else {})}
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
                                env=env)
@@ -164,6 +166,8 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
                               rate_hz, timeout=1.0)
             lat = [r * 1e3 for r in rtt if r is not None]
             missed = sum(1 for r in rtt if r is None or r > period)
+            # which messages made the p99: periodic work in the tracker (diagnostics) shows as a period in these
+            slow = sorted(int(i) for i in np.argsort([np.inf if r is None else r for r in rtt])[-max(1, n // 100):])
             answered = len(lat)
             diags = _take_all(diag_sub, node, _rclpy, wait_s=2.5)
         else:
@@ -196,6 +200,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
             time.sleep(1.0)
             lat = [(got[s] - t) * 1e3 for s, t in sent.items() if s in got]
             missed = sum(1 for s in sent if s not in got or (got[s] - sent[s]) > period)
+            slow = []
             answered = len(lat)
     finally:
         tracker.send_signal(signal.SIGINT)
@@ -207,9 +212,10 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     inside = {k: float(last[k]) for k in ("latency_ms.p50", "latency_ms.p99", "latency_ms.max")
               if last.get(k)}  # the tracker's own on_odom time (its last 1000 answers)
     return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
-            "executor": tracker_executor or "default", "probe": probe, "tracker_callback_ms": inside,
+            "executor": tracker_executor or "default", "probe": probe, "tracker_params": list(tracker_params),
+            "tracker_callback_ms": inside,
             "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
-            "missed_periods": missed, "odometry_sent": n, "answered": answered}
+            "missed_periods": missed, "odometry_sent": n, "answered": answered, "slowest_1pct": slow}
 
 
 def _label(system, run):
@@ -258,6 +264,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=1,
                     help="latency: repeat (floor, every tracker run) this many times; ratios are per round, "
                          "p99_over_floor is their median")
+    ap.add_argument("--tracker-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="latency: a tracker parameter for every run (repeatable), e.g. diagnostics_period:=1000.0")
     ap.add_argument("--no-floor", action="store_true", help="latency: skip the raw rcl floor (bench/rcl_floor.py)")
     ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
     ap.add_argument("--rates", nargs="+", type=float, default=None,
@@ -297,7 +305,7 @@ def main():
                     with tempfile.TemporaryDirectory() as tmp:
                         runs[s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
                                                  log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}")
-                                                 if args.log_bag else "")
+                                                 if args.log_bag else "", tracker_params=args.tracker_param)
                                    for r in rates for e in args.executors for pr in args.probes]
                     res["latency"].setdefault(s, []).extend(runs[s])
                     print(json.dumps(runs[s], indent=1), flush=True)

@@ -666,8 +666,8 @@ def test_recorder_start_after_waits_for_the_reference(tmp_path):
 def test_watchdog_adopts_without_odometry_and_fails_safe(tmp_path):
     """The tracker node's timers, in-process (its callbacks called directly, no DDS): a reference is adopted
     with no odometry at all (the worker wakes the control thread through a guard condition; nothing polls);
-    the staleness watchdog never fires while odometry flows, fires only once
-    odometry stops (never before stale_timeout), then publishes the failsafe at the control rate, and fresh
+    the staleness watchdog (which wakes about once per stale_timeout) never fails safe while odometry flows, does
+    once odometry stops (never before stale_timeout), then publishes the failsafe at the control rate, and fresh
     odometry re-arms it at the timeout. Every wait is counted in callbacks (wall clock only as a hang guard)."""
     import rclpy
     from rclpy.parameter import Parameter
@@ -705,14 +705,14 @@ def test_watchdog_adopts_without_odometry_and_fails_safe(tmp_path):
                                                           traj.orientations[i], traj.angular[i], traj.linear[i]))
 
         late = 0  # gaps a loaded machine stretched past the stale timeout (0 on any machine that keeps up)
-        for k in range(12):  # odometry every >= 50 ms (well inside the stale timeout): the watchdog never fires
+        for k in range(12):  # odometry every >= 50 ms, well inside the stale timeout
             last = time.monotonic()  # before the callback: the core's last good odometry time is later
             tracker.on_odom(odom(k))
             end = time.monotonic() + gap
             while time.monotonic() < end:
                 ex.spin_once(timeout_sec=0.005)
             if time.monotonic() - last < stale:
-                assert not tracker._watching, "the watchdog fired while odometry was flowing"
+                assert not tracker._watching, "the watchdog found odometry stale while it was flowing"
             else:
                 late += 1
         assert tracker.core.counters.commands == 12

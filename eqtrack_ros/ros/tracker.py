@@ -139,13 +139,15 @@ class TrackerNode(Registered, Node):
         self._wrench_cdr = convert.WrenchStampedCDR(self.body_frame)
         self._rotor_cdr = convert.RotorCDR(system.action_dim, system.actuator_label) if self.pub_rotors else None
         self.sub_odom = self.create_subscription(Odometry, TOPICS["odom"].name, self.on_odom, qos, raw=True)
-        # the staleness watchdog: a timer re-armed by every accepted odometry to fire stale_timeout later, so it runs
-        # only once odometry has stopped (then at the control rate, publishing the failsafe). A free-running tick at
-        # the control rate landed, at a phase fixed for a whole flight, just before the odometry it then delayed.
+        # the staleness watchdog: a timer that fires when the last accepted odometry would go stale; finding it
+        # fresh, it re-arms itself for that time (about once per stale_timeout while odometry flows), finding it
+        # stale, it publishes the failsafe at the control rate until odometry returns. (A free-running tick at the
+        # control rate ran, at a phase fixed for a whole flight, just before the odometry it then delayed; re-arming
+        # the timer on every message cost a lockstep flight 5-10 % of its rate.)
         self.stale_timeout, self.dt = p["stale_timeout"], system.dt
         self._watchdog = self.create_timer(self.stale_timeout, self.on_tick, clock=self.steady)
         self._watchdog.cancel()  # armed by the first accepted odometry (no failsafe before any: TrackerCore.tick)
-        self._watching = False  # True once the watchdog fired: the period is then dt
+        self._watching = False  # True while odometry is stale: the period is then dt
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
         mounted = "" if self.core.mounting is None else f"; {p['frame']} frame through the mounting transform"
         self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s; {source}{mounted})")
@@ -214,10 +216,9 @@ class TrackerNode(Registered, Node):
         if cmd is not None:
             self.publish(cmd)
             self.latency_ms.append((time.perf_counter() - t0) * 1e3)
-            if self._watching:  # odometry is back: the watchdog's period is the staleness timeout again
+            if self._watching or self._watchdog.is_canceled():  # odometry is back (or first): stale_timeout from now
                 self._watching = False
-                self._watchdog.timer_period_ns = int(round(self.stale_timeout * 1e9))
-            self._watchdog.reset()
+                self._arm(self.stale_timeout)
             if len(self.latency_ms) > 5000:
                 del self.latency_ms[:2500]
             if self.pub_pose is not None and self.core.trajectory is not None:  # after the command: costs it nothing
@@ -225,11 +226,18 @@ class TrackerNode(Registered, Node):
                 stamp_ns = cmd.stamp_ns if cmd.stamp_ns is not None else int(round(cmd.stamp * 1e9))
                 self.pub_pose.publish(self._pose_cdr.serialize(stamp_ns, position, orientation))
 
+    def _arm(self, seconds: float) -> None:
+        self._watchdog.timer_period_ns = max(1, int(round(seconds * 1e9)))
+        self._watchdog.reset()
+
     def on_tick(self):
-        if not self._watching:  # stale_timeout after the last accepted odometry: from now on at the control rate
-            self._watching = True
-            self._watchdog.timer_period_ns = int(round(self.dt * 1e9))
-            self._watchdog.reset()
+        if not self._watching:
+            left = self.core.stale_in(self._now())
+            if left is not None and left > 0:  # odometry came meanwhile: fire again when that one goes stale
+                self._arm(left + 1e-4)
+                return
+            self._watching = True  # stale: from now on at the control rate
+            self._arm(self.dt)
         # stamped with the node clock (sim time under use_sim_time), unless that clock stands still at the last
         # odometry (a paused sim): then never an odometry stamp (TrackerCore.failsafe_stamp_ns)
         if self.adopter.pending:

@@ -537,6 +537,12 @@ class TrackerCore:
             self._hold_kind = (kind, id(self.trajectory))
         return self._hold
 
+    def stale_in(self, now: float) -> float | None:
+        """Seconds (caller's steady clock) until odometry goes stale: <= 0 once it is, None before any odometry."""
+        if self._last_good_time is None:
+            return None
+        return self._last_good_time + self.config.stale_timeout - now
+
     def tick(self, now: float, stamp: float | None = None, stamp_ns: int | None = None) -> Command | None:
         """Periodic check (control rate): the failsafe command while odometry is stale, else None.
 
