@@ -1,6 +1,7 @@
 """ROS runtime benchmarks (issue 5, section 8): numbers for BENCHMARKS.md, never pass/fail.
 
   .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--echo] [--json OUT]
+                                       [--rounds N] [--tracker-param NAME:=VALUE ...]
                                        [--log-bag] [--rates HZ ...] [--skip step latency rtf]
 
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
