@@ -315,7 +315,6 @@ def main():
                     ratios = {_label(s, r): r["latency_ms"]["p99"] / fp99
                               for s, rs in runs.items() for r in rs if r["rate_hz"] == 100.0}
                     res["rounds"].append({"rcl_floor_100hz": floor, "p99_over_floor": ratios})
-                    res["rcl_floor_100hz"] = floor  # the last round's (the single-round layout of earlier runs)
                     print(json.dumps(res["rounds"][-1], indent=1), flush=True)
             if res["rounds"]:
                 labels = res["rounds"][0]["p99_over_floor"]

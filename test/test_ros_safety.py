@@ -663,7 +663,7 @@ def test_recorder_start_after_waits_for_the_reference(tmp_path):
         rclpy.shutdown(context=ctx)
 
 
-def test_watchdog_adopts_without_odometry_and_fails_safe(tmp_path):
+def test_watchdog_adopts_without_odometry_and_fails_safe():
     """The tracker node's timers, in-process (its callbacks called directly, no DDS): a reference is adopted
     with no odometry at all (the worker wakes the control thread through a guard condition; nothing polls);
     the staleness watchdog (which wakes about once per stale_timeout) never fails safe while odometry flows, does
@@ -697,7 +697,7 @@ def test_watchdog_adopts_without_odometry_and_fails_safe(tmp_path):
         traj = planned_trajectory(tracker.system, seed=0, duration=5.0, start=0.0)
         tracker.adopter.submit(serialize_message(convert.reference_msg(traj)))
         assert spin_until(lambda: tracker.core.reference is not None), "reference not adopted without odometry"
-        assert tracker.core.counters.failsafe_commands == 0 and tracker._watchdog.is_canceled()
+        assert tracker.core.counters.failsafe_commands == 0 and tracker._watchdog.is_canceled() and tracker._watching
 
         def odom(k):
             i = min(k, len(traj.times) - 1)

@@ -142,12 +142,11 @@ class TrackerNode(Registered, Node):
         # the staleness watchdog: a timer that fires when the last accepted odometry would go stale; finding it
         # fresh, it re-arms itself for that time (about once per stale_timeout while odometry flows), finding it
         # stale, it publishes the failsafe at the control rate until odometry returns. (A free-running tick at the
-        # control rate ran, at a phase fixed for a whole flight, just before the odometry it then delayed; re-arming
-        # the timer on every message cost a lockstep flight 5-10 % of its rate.)
-        self.stale_timeout, self.dt = p["stale_timeout"], system.dt
-        self._watchdog = self.create_timer(self.stale_timeout, self.on_tick, clock=self.steady)
+        # control rate ran, at a phase fixed for a whole flight, just before the odometry it then delayed; this one
+        # costs an odometry message nothing but a bool test.)
+        self._watchdog = self.create_timer(p["stale_timeout"], self.on_tick, clock=self.steady)
         self._watchdog.cancel()  # armed by the first accepted odometry (no failsafe before any: TrackerCore.tick)
-        self._watching = False  # True while odometry is stale: the period is then dt
+        self._watching = True  # no fresh odometry (none yet, or stale): the next accepted one arms stale_timeout
         self.create_timer(p["diagnostics_period"], self.publish_diagnostics, clock=self.steady)
         mounted = "" if self.core.mounting is None else f"; {p['frame']} frame through the mounting transform"
         self.get_logger().info(f"tracking with {controller.name} on {system.name} (dt {system.dt} s; {source}{mounted})")
@@ -216,9 +215,9 @@ class TrackerNode(Registered, Node):
         if cmd is not None:
             self.publish(cmd)
             self.latency_ms.append((time.perf_counter() - t0) * 1e3)
-            if self._watching or self._watchdog.is_canceled():  # odometry is back (or first): stale_timeout from now
+            if self._watching:  # odometry is back (or first): stale_timeout from now
                 self._watching = False
-                self._arm(self.stale_timeout)
+                self._arm(self.core.config.stale_timeout)
             if len(self.latency_ms) > 5000:
                 del self.latency_ms[:2500]
             if self.pub_pose is not None and self.core.trajectory is not None:  # after the command: costs it nothing
@@ -228,20 +227,19 @@ class TrackerNode(Registered, Node):
 
     def _arm(self, seconds: float) -> None:
         self._watchdog.timer_period_ns = max(1, int(round(seconds * 1e9)))
-        self._watchdog.reset()
+        self._watchdog.reset()  # (also un-cancels it)
 
     def on_tick(self):
         if not self._watching:
             left = self.core.stale_in(self._now())
-            if left is not None and left > 0:  # odometry came meanwhile: fire again when that one goes stale
+            if left is not None and left >= 0:  # odometry came meanwhile: fire again just after that one goes stale
                 self._arm(left + 1e-4)
                 return
             self._watching = True  # stale: from now on at the control rate
-            self._arm(self.dt)
+            self._arm(self.system.dt)
         # stamped with the node clock (sim time under use_sim_time), unless that clock stands still at the last
-        # odometry (a paused sim): then never an odometry stamp (TrackerCore.failsafe_stamp_ns)
-        if self.adopter.pending:
-            self.adopt_pending()
+        # odometry (a paused sim): then never an odometry stamp (TrackerCore.failsafe_stamp_ns). (References are
+        # adopted by the worker's guard condition and before each odometry, not here.)
         cmd = self.core.tick(self._now(), stamp_ns=self.get_clock().now().nanoseconds)
         if cmd is not None:
             if self.core.counters.failsafe_commands == 1 or cmd.mode != getattr(self, "_last_mode", None):

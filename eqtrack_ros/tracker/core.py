@@ -538,7 +538,8 @@ class TrackerCore:
         return self._hold
 
     def stale_in(self, now: float) -> float | None:
-        """Seconds (caller's steady clock) until odometry goes stale: <= 0 once it is, None before any odometry."""
+        """Seconds (caller's steady clock) until odometry goes stale (< 0: it is), None before any odometry; the
+        one definition of staleness, for tick() and the node's watchdog."""
         if self._last_good_time is None:
             return None
         return self._last_good_time + self.config.stale_timeout - now
@@ -549,8 +550,8 @@ class TrackerCore:
         now: the caller's steady clock [s] (staleness); stamp_ns (or stamp [s]): the caller's ROS clock for
         the command's stamp, default `now`. See failsafe_stamp_ns for the stamp actually used.
         """
-        last = self._last_good_time
-        if last is None or now - last <= self.config.stale_timeout:
+        left = self.stale_in(now)
+        if left is None or left >= 0:
             return None
         if self.mode != "failsafe":
             self.counters.failsafe_count += 1
