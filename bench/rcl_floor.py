@@ -126,15 +126,20 @@ def main():
     ap.add_argument("--json", default="")
     ap.add_argument("--periodic-only", action="store_true", help="skip the lockstep run (bench/ros_latency.py)")
     ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)  # the child
+    ap.add_argument("--pin-echo", type=int, default=None, metavar="CPU",
+                    help="run the echo child on this CPU only (bench/ros_latency.py --pin; this process keeps its own "
+                         "affinity)")
     args = ap.parse_args()
     if args.echo:
         sys.exit(echo_main())
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     res = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "load_average_start": os.getloadavg(),
+           "cpus": sorted(os.sched_getaffinity(0)), "echo_cpus": None if args.pin_echo is None else [args.pin_echo],
            "runs": []}
     for rate in ((args.rate,) if args.periodic_only else (None, args.rate)):
-        child = subprocess.Popen([sys.executable, __file__, "--echo"], stdin=subprocess.DEVNULL)
+        pin = None if args.pin_echo is None else (lambda: os.sched_setaffinity(0, {args.pin_echo}))
+        child = subprocess.Popen([sys.executable, __file__, "--echo"], stdin=subprocess.DEVNULL, preexec_fn=pin)
         try:
             res["runs"].append(measure(args.steps, rate))
         finally:

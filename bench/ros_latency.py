@@ -2,7 +2,7 @@
 
   .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--echo] [--json OUT]
                                        [--rounds N] [--tracker-param NAME:=VALUE ...]
-                                       [--log-bag] [--rates HZ ...] [--skip step latency rtf]
+                                       [--log-bag] [--rates HZ ...] [--skip step latency rtf] [--pin PROBE:FAR]
 
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
    policy, lift, clip), after warm-up, per system;
@@ -94,19 +94,26 @@ def echo_node_main():
     return run_nodes("echo", build)
 
 
-def rcl_floor(rate_hz, duration):
-    """bench/rcl_floor.py's periodic round trip at rate_hz for `duration` s (a child process: it owns its rclpy)."""
+def _pinned(cpu):
+    """preexec_fn running a child on `cpu` only (None: inherit this process's affinity)."""
+    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
+
+
+def rcl_floor(rate_hz, duration, far_cpu=None):
+    """bench/rcl_floor.py's periodic round trip at rate_hz for `duration` s (a child process: it owns its rclpy);
+    with far_cpu its echo runs on that CPU (the probe keeps this process's affinity, as the tracker's probe does)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "floor.json"
         subprocess.run([sys.executable, str(Path(__file__).with_name("rcl_floor.py")), "--steps",
-                        str(int(duration * rate_hz)), "--rate", str(rate_hz), "--periodic-only", "--json", str(out)],
+                        str(int(duration * rate_hz)), "--rate", str(rate_hz), "--periodic-only", "--json", str(out)]
+                       + ([] if far_cpu is None else ["--pin-echo", str(far_cpu)]),
                        check=True, stdout=subprocess.DEVNULL, env={**os.environ, "ROS_DOMAIN_ID": str(
                            random.SystemRandom().randint(1, 200))})
         return json.loads(out.read_text())
 
 
 def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl",
-                  tracker_params=()):
+                  tracker_params=(), far_cpu=None):
     """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
 
     probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
@@ -137,7 +144,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
            + [a for p in tracker_params for a in ("-p", p)])
     env = {**os.environ, **({"EQTRACK_EXECUTOR": tracker_executor} if tracker_executor else {})}
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                               env=env)
+                               env=env, preexec_fn=_pinned(far_cpu))
     node = rclpy.create_node(f"latency_bench_{system_name}")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -214,6 +221,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
               if last.get(k)}  # the tracker's own on_odom time (its last 1000 answers)
     return {"rate_hz": rate_hz, "duration_s": duration, "controller": "echo" if echo else ctrl,
             "executor": tracker_executor or "default", "probe": probe, "tracker_params": list(tracker_params),
+            "tracker_cpus": None if far_cpu is None else [far_cpu],
             "tracker_callback_ms": inside,
             "tracker_log_bag": bool(log_bag), "latency_ms": stats(lat),
             "missed_periods": missed, "odometry_sent": n, "answered": answered, "slowest_1pct": slow}
@@ -267,6 +275,9 @@ def main():
                          "p99_over_floor is their median")
     ap.add_argument("--tracker-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="latency: a tracker parameter for every run (repeatable), e.g. diagnostics_period:=1000.0")
+    ap.add_argument("--pin", default="", metavar="PROBE:FAR",
+                    help="latency: run this process (the probe) on CPU PROBE and the far side (the floor's echo, the "
+                         "tracker) on CPU FAR, e.g. 0:1 (taskset-style pinning, the same for floor and tracker)")
     ap.add_argument("--no-floor", action="store_true", help="latency: skip the raw rcl floor (bench/rcl_floor.py)")
     ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
     ap.add_argument("--rates", nargs="+", type=float, default=None,
@@ -276,12 +287,19 @@ def main():
         sys.exit(echo_node_main())
     os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    far_cpu = None
+    if args.pin:  # before any thread starts: rclpy's and jax's threads inherit it
+        try:
+            probe_cpu, far_cpu = (int(c) for c in args.pin.split(":"))
+        except ValueError:
+            ap.error(f"--pin takes PROBE:FAR CPU numbers, e.g. 0:1; got {args.pin!r}")
+        os.sched_setaffinity(0, {probe_cpu})
     from eqtrack_ros.ros.process import enable_compile_cache, low_timer_slack, synchronous_dispatch
 
     enable_compile_cache()
     synchronous_dispatch()  # what every node executable runs with (run_nodes): the step is timed as the tracker runs it
     low_timer_slack()  # likewise: this process stands in for the sim (odometry out, commands in)
-    res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores",
+    res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores", "pin": args.pin or None,
            "load_average_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
     if "step" not in args.skip:
         res["step"] = {s: bench_step(s) for s in args.systems}
@@ -298,7 +316,7 @@ def main():
             # taken against the floor measured next to it, and the median over rounds is reported
             res["latency"], res["rounds"] = {}, []
             for r_i in range(args.rounds):
-                floor = None if args.no_floor else rcl_floor(100.0, args.duration)
+                floor = None if args.no_floor else rcl_floor(100.0, args.duration, far_cpu)
                 runs = {}
                 for s in args.latency_systems:
                     control_rate = 1.0 / make_system(s).dt
@@ -306,7 +324,8 @@ def main():
                     with tempfile.TemporaryDirectory() as tmp:
                         runs[s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
                                                  log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}")
-                                                 if args.log_bag else "", tracker_params=args.tracker_param)
+                                                 if args.log_bag else "", tracker_params=args.tracker_param,
+                                                 far_cpu=far_cpu)
                                    for r in rates for e in args.executors for pr in args.probes]
                     res["latency"].setdefault(s, []).extend(runs[s])
                     print(json.dumps(runs[s], indent=1), flush=True)

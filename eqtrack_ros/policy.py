@@ -61,9 +61,20 @@ def actor_input(xp, obs, mean, var, clip, kind: str = "running_mean_std"):
     return normalise_obs(xp, obs, mean, var, clip)
 
 
-def actor_mean(xp, layers, obs, mean, var, clip, kind, activation):
-    """The deterministic normalised action π̃(obs): actor input, then the MLP (xp = numpy or jax.numpy)."""
-    return mlp(xp, layers, actor_input(xp, obs, mean, var, clip, kind), activation)
+def actor_mean(xp, layers, obs, mean, var, clip, kind, activation, zero_offset: bool = False):
+    """The deterministic normalised action π̃(obs): actor input, then the MLP (xp = numpy or jax.numpy).
+
+    zero_offset (a Variant.zero_offset variant): obs is the pair (p(s), p(s0)), normalised alike (the file's
+    statistics are the first half's, repeated), and π̃ = N(x[:n]) - N(x[n:]): exactly 0 on the reference."""
+    return structured_actor(xp, layers, actor_input(xp, obs, mean, var, clip, kind), activation, zero_offset)
+
+
+def structured_actor(xp, layers, x, activation, zero_offset: bool = False):
+    """The actor on its (normalised) input x: the MLP, or for a zero-offset variant N(x[:n]) - N(x[n:])."""
+    if not zero_offset:
+        return mlp(xp, layers, x, activation)
+    n = x.shape[-1] // 2
+    return mlp(xp, layers, x[..., :n], activation) - mlp(xp, layers, x[..., n:], activation)
 
 
 def policy_command(system, variant, s, layers, mean, var, clip, kind, activation):
@@ -73,7 +84,8 @@ def policy_command(system, variant, s, layers, mean, var, clip, kind, activation
     import jax.numpy as jnp
 
     obs = jnp.asarray(variant.observe(system, s), jnp.float32)
-    return variant.command(system, s, actor_mean(jnp, layers, obs, mean, var, clip, kind, activation))
+    return variant.command(system, s, actor_mean(jnp, layers, obs, mean, var, clip, kind, activation,
+                                                 getattr(variant, "zero_offset", False)))
 
 
 def mlp(xp, layers, x, activation: str = "tanh"):
@@ -244,6 +256,11 @@ class Policy:
     def action_size(self) -> int:
         return int(self.log_std.shape[0])
 
+    @property
+    def zero_offset(self) -> bool:
+        """The variant's zero-offset actor (N(p(s)) - N(p(s0)); obs is the pair): see actor_mean."""
+        return bool(getattr(self.variant, "zero_offset", False))
+
     def mean_action(self, obs):
         """Deterministic normalised action π̃(p(s)) (jax-traceable; obs of shape (..., obs_size))."""
         # lazy: jax takes seconds to import; only this path needs it
@@ -251,14 +268,14 @@ class Policy:
 
         # numpy weights enter the trace as constants (no device arrays cached across traces)
         return actor_mean(jnp, self.layers, jnp.asarray(obs, jnp.float32), self.obs_mean, self.obs_var,
-                          self.obs_clip, self.obs_normalisation, self.activation)
+                          self.obs_clip, self.obs_normalisation, self.activation, self.zero_offset)
 
     def act_numpy(self, obs) -> np.ndarray:
         """The same forward pass in numpy (float32), for a per-step call that needs no jit."""
         obs = np.asarray(obs, dtype=np.float32)
         clip = None if self.obs_clip is None else np.float32(self.obs_clip)
         return actor_mean(np, self.layers, obs, self.obs_mean, self.obs_var, clip, self.obs_normalisation,
-                          self.activation).astype(np.float32)
+                          self.activation, self.zero_offset).astype(np.float32)
 
     def controller(self, system):
         """Controller whose command(s) = clip(lift(s, π̃(p(s)))): the deployed tracking policy."""
@@ -440,7 +457,8 @@ def _load_policy(stem: Path, system) -> Policy:
     except Exception as exc:  # zipfile/pickle errors: the file is not a valid npz
         raise PolicyError(f"{npath}: cannot read weights: {exc}") from None
 
-    sizes = [obs_size, *hidden, act_size]
+    # a zero-offset actor's network sees one half of the pair (p(s), p(s0)) at a time
+    sizes = [obs_size // 2 if getattr(variant, "zero_offset", False) else obs_size, *hidden, act_size]
     expected = {}
     for i in range(len(sizes) - 1):
         expected[f"actor.{i}.w"] = (sizes[i], sizes[i + 1])
@@ -471,6 +489,12 @@ def _load_policy(stem: Path, system) -> Policy:
         raise PolicyError(f"{npath}: unexpected arrays {extra}")
     if np.any(arrays["obs_norm.var"] < 0):
         raise PolicyError(f"{npath}: negative variance in 'obs_norm.var'")
+    if getattr(variant, "zero_offset", False):
+        n = obs_size // 2
+        for k in ("obs_norm.mean", "obs_norm.var"):  # both halves normalised alike, or π̃ is not 0 on the reference
+            if not np.array_equal(arrays[k][:n], arrays[k][n:]):
+                raise PolicyError(f"{npath}: '{k}' differs between p(s) and p(s0): a zero-offset policy normalises "
+                                  f"both halves with the same statistics")
 
     f32 = lambda a: np.ascontiguousarray(a, dtype=RUN_DTYPE)  # noqa: E731
     layers = tuple((f32(arrays[f"actor.{i}.w"]), f32(arrays[f"actor.{i}.b"])) for i in range(len(sizes) - 1))

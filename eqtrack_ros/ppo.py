@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .policy import actor_input, mlp
+from .policy import actor_input, mlp, structured_actor
 from .training.recipe import PPOConfig, validate_config
 
 
@@ -45,10 +45,12 @@ def _init_mlp(key, sizes, out_scale):
     return layers
 
 
-def init_params(key, c: PPOConfig, obs_size: int, action_size: int):
+def init_params(key, c: PPOConfig, obs_size: int, action_size: int, actor_input_size: int | None = None):
+    """actor_input_size: the actor network's input when it is not the observation (a zero-offset actor sees one
+    half of the pair (p(s), p(s0)) at a time); the critic sees the whole observation."""
     ka, kc = jax.random.split(key)
     return {
-        "actor": _init_mlp(ka, [obs_size, *c.actor_hidden, action_size], 0.01),
+        "actor": _init_mlp(ka, [actor_input_size or obs_size, *c.actor_hidden, action_size], 0.01),
         "log_std": jnp.full((action_size,), c.init_log_std, jnp.float32),
         "critic": _init_mlp(kc, [obs_size, *c.critic_hidden, 1], 1.0),
     }
@@ -140,12 +142,22 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
     v_step = jax.vmap(env.step)
 
     obs_kind = policy_normalisation(c)["normalisation"]  # what the policy file exports, so what the actor sees
+    # a zero-offset variant (variants.zero_offset_variant): obs = (p(s), p(s0)), actor N(x[:n]) - N(x[n:]), both
+    # halves normalised with p(s)'s statistics (so that the action is exactly 0 when the halves agree)
+    zero_offset = bool(getattr(getattr(env, "variant", None), "zero_offset", False))
+    half = obs_size // 2
 
     def norm(on: ObsNorm, obs):
         return actor_input(jnp, obs, on.mean, on.var, c.obs_clip, obs_kind)
 
+    def norm_update(on: ObsNorm, batch) -> ObsNorm:
+        if not zero_offset:
+            return obs_norm_update(on, batch)
+        h = obs_norm_update(ObsNorm(on.count, on.mean[:half], on.var[:half]), batch[..., :half])
+        return ObsNorm(h.count, jnp.concatenate([h.mean, h.mean]), jnp.concatenate([h.var, h.var]))
+
     def actor(params, x):
-        return mlp(jnp, params["actor"], x, c.activation)
+        return structured_actor(jnp, params["actor"], x, c.activation, zero_offset)
 
     def critic(params, x):
         return mlp(jnp, params["critic"], x, c.activation)[..., 0]
@@ -155,9 +167,9 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
 
     def init(key) -> RunnerState:
         k_params, k_env, k_run = jax.random.split(key, 3)
-        params = init_params(k_params, c, obs_size, act_size)
+        params = init_params(k_params, c, obs_size, act_size, half if zero_offset else None)
         obs, env_state = v_reset(jax.random.split(k_env, c.num_envs))
-        on = obs_norm_update(obs_norm_init(obs_size), obs) if c.normalize_observations else obs_norm_init(obs_size)
+        on = norm_update(obs_norm_init(obs_size), obs) if c.normalize_observations else obs_norm_init(obs_size)
         z = jnp.zeros((c.num_envs,), jnp.float32)
         return RunnerState(params, tx.init(params), on, env_state, obs, z, z, k_run, jnp.int32(0))
 
@@ -265,7 +277,7 @@ def make_trainer(c: PPOConfig, env, total_steps: int | None = None) -> Trainer:
             epoch, (rs.params, rs.opt_state), jax.random.split(k_epochs, c.update_epochs)
         )
         # Statistics move after the update, so the update saw the normalisation the rollout used.
-        on = obs_norm_update(rs.obs_norm, raw_obs) if c.normalize_observations else rs.obs_norm
+        on = norm_update(rs.obs_norm, raw_obs) if c.normalize_observations else rs.obs_norm
         rs = rs._replace(params=params, opt_state=opt_state, obs_norm=on, update=rs.update + 1)
         n = jnp.maximum(stats[2], 1.0)
         nan = jnp.float32(jnp.nan)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from . import lie
 from .config import ConfigError
 from .systems.rigid_body import random_rotation
-from .robust import observe_memory
+from .robust import memory_init, observe_memory
 
 Array = jax.Array
 
@@ -54,6 +54,9 @@ class Variant:
     # robust training (robust.py): the MDP state carries theta, W, lag and memory, the observation ends in the
     # memory (layout includes it), and the deployed controller carries the memory between control steps
     robust: bool = False
+    # a zero-offset policy (zero_offset_variant): the observation is the pair (p(s), p(s0)), s0 the state with the
+    # robot on its reference, and the actor outputs N(p(s)) - N(p(s0)) (policy.actor_mean): 0 on the reference
+    zero_offset: bool = False
 
     @property
     def key(self) -> str:
@@ -389,6 +392,41 @@ register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust",
 register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", memory_action=6, feedforward=True))
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", memory_action=4,
                                feedforward=True))
+
+
+def reference_state(system, variant: Variant, s):
+    """s0: s with the robot on its reference (x = x_d) and the memory as at a reset there (no integral, a_prev =
+    h(s0, u_d)). Φ_g acts on x and x_d alike, so Φ_g(s)0 = Φ_g(s0): p(s0) is invariant whenever p is."""
+    s0 = dataclasses.replace(s, x=s.x_d)
+    if s.memory is None:
+        return s0
+    return dataclasses.replace(s0, memory=memory_init(system, variant, s0))
+
+
+def zero_offset_variant(base: Variant, name: str) -> Variant:
+    """`base` (a variant with the feedforward lift u = π̃ + u_d) with a zero-offset actor: the observation is
+    (p(s), p(s0)) (reference_state) and the policy's normalised action is N(p(s)) - N(p(s0)) for its network N
+    (policy.actor_mean). On the reference with no integral the action is exactly 0, so u = u_d: the reference
+    is a fixed point of the closed loop on the nominal plant whatever the network learned, and the settled error
+    there is the loop's own decay, not a bias of N. The MDP, its reward and its group are base's; p(s0) is a
+    function of the reference part of s, invariant because p is (verify-symmetry checks the pair)."""
+    if base.lift is not lift_add_reference:
+        raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d "
+                         f"(h(s, u_d) = 0), not {base.lift.__name__}")
+
+    def observe_pair(system, s):
+        return jnp.concatenate([base.observe(system, s), base.observe(system, reference_state(system, base, s))])
+
+    observe_pair.__name__ = f"{base.observe.__name__}_and_at_reference"
+    return dataclasses.replace(base, name=name, layout=base.layout + _prefixed("ref.", base.layout),
+                               observe=observe_pair, zero_offset=True,
+                               description=base.description + "; zero-offset actor N(p(s)) - N(p(s0))")
+
+
+# zero-offset actors on the feedforward variants (issue 15 §5: the settled error is a bias of the network at zero
+# error; this structure has none on the nominal plant)
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_ff")], "se3_robust_zo"))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_ff")], "se2xr_robust_zo"))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.
 
