@@ -394,39 +394,47 @@ register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_f
                                feedforward=True))
 
 
-def reference_state(system, variant: Variant, s):
+def reference_state(system, variant: Variant, s, keep_memory: bool = False):
     """s0: s with the robot on its reference (x = x_d) and the memory as at a reset there (no integral, a_prev =
-    h(s0, u_d)). Φ_g acts on x and x_d alike, so Φ_g(s)0 = Φ_g(s0): p(s0) is invariant whenever p is."""
+    h(s0, u_d)), or with keep_memory the memory of s unchanged. Φ_g acts on x and x_d alike (and on the memory as
+    on the state), so Φ_g(s)0 = Φ_g(s0): p(s0) is invariant whenever p is."""
     s0 = dataclasses.replace(s, x=s.x_d)
-    if s.memory is None:
+    if s.memory is None or keep_memory:
         return s0
     return dataclasses.replace(s0, memory=memory_init(system, variant, s0))
 
 
-def zero_offset_variant(base: Variant, name: str) -> Variant:
+def zero_offset_variant(base: Variant, name: str, keep_memory: bool = False) -> Variant:
     """`base` (a variant with the feedforward lift u = π̃ + u_d) with a zero-offset actor: the observation is
     (p(s), p(s0)) (reference_state) and the policy's normalised action is N(p(s)) - N(p(s0)) for its network N
-    (policy.actor_mean). On the reference with no integral the action is exactly 0, so u = u_d: the reference
-    is a fixed point of the closed loop on the nominal plant whatever the network learned, and the settled error
-    there is the loop's own decay, not a bias of N. The MDP, its reward and its group are base's; p(s0) is a
-    function of the reference part of s, invariant because p is (verify-symmetry checks the pair)."""
+    (policy.actor_mean). On the reference the action is exactly 0, so u = u_d: the reference is a fixed point of
+    the closed loop on the nominal plant whatever the network learned. keep_memory=False: s0 has a fresh memory,
+    so that point is (x = x_d, no integral) and the memory can still act at zero error; keep_memory=True: s0 keeps
+    s's memory, so u = u_d whenever x = x_d, whatever the memory holds (no integral action at zero error). The MDP,
+    its reward and its group are base's; p(s0) is a function of the reference part of s (and of the memory),
+    invariant because p is (verify-symmetry checks the pair)."""
     if base.lift is not lift_add_reference:
         raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d "
                          f"(h(s, u_d) = 0), not {base.lift.__name__}")
 
     def observe_pair(system, s):
-        return jnp.concatenate([base.observe(system, s), base.observe(system, reference_state(system, base, s))])
+        s0 = reference_state(system, base, s, keep_memory)
+        return jnp.concatenate([base.observe(system, s), base.observe(system, s0)])
 
     observe_pair.__name__ = f"{base.observe.__name__}_and_at_reference"
+    kept = ", memory kept" if keep_memory else ", fresh memory"
     return dataclasses.replace(base, name=name, layout=base.layout + _prefixed("ref.", base.layout),
                                observe=observe_pair, zero_offset=True,
-                               description=base.description + "; zero-offset actor N(p(s)) - N(p(s0))")
+                               description=base.description + f"; zero-offset actor N(p(s)) - N(p(s0)){kept}")
 
 
 # zero-offset actors on the feedforward variants (issue 15 §5: the settled error is a bias of the network at zero
-# error; this structure has none on the nominal plant)
+# error; this structure has none on the nominal plant). _zo: s0 with a fresh memory; _zm: s0 keeps the memory
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_ff")], "se3_robust_zo"))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_ff")], "se2xr_robust_zo"))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_ff")], "se3_robust_zm", keep_memory=True))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_ff")], "se2xr_robust_zm",
+                                    keep_memory=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.
 

@@ -75,27 +75,31 @@ for system in $SYSTEMS; do
 done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each, trained together (vmapped) on the
 # system's recipe with a longer budget (the randomised MDP is harder; the curves still rose at the nominal one).
-# ROBUST_SPLIT gives the seeds per process in order (the shipped files were trained 10 together, and are
-# reproduced with the same split; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
-declare -A ROBUST_VARIANT=([particle]=tr3_robust [astrobee]=se3_robust [quadrotor]=se2xr_robust)
+# The zero-offset variants (issue 15 §5: N(p(s)) - N(p(s0)), exactly u_d on the reference) are trained the same way.
+# ROBUST_SPLIT gives the seeds per process in order (the shipped files were trained with these splits, and are
+# reproduced with them; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
+declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust se3_robust_zo"
+                            [quadrotor]="se2xr_robust se2xr_robust_zo")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
-declare -A ROBUST_SPLIT=([particle]="10" [astrobee]="10" [quadrotor]="10")
+declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust]="10" [se2xr_robust]="10" [se3_robust_zo]="4 6"
+                         [se2xr_robust_zo]="4 6")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do
-    variant=${ROBUST_VARIANT[$system]}
-    first=0
-    runs=()
-    for n in ${ROBUST_SPLIT[$system]}; do
-      run="$RUNS/robust/${system}_${variant}_s$first-$((first + n - 1))"
-      if [ ! -f "$run/run.json" ]; then  # a finished run is reused (delete $RUNS/robust to retrain)
-        "$EQTRACK" train --system "$system" --variant "$variant" --seeds "$n" --first-seed "$first" \
-          --steps "${ROBUST_STEPS[$system]}" --out "$run" --overwrite --quiet
-      fi
-      runs+=("$run")
-      first=$((first + n))
+    for variant in ${ROBUST_VARIANTS[$system]}; do
+      first=0
+      runs=()
+      for n in ${ROBUST_SPLIT[$variant]}; do
+        run="$RUNS/robust/${system}_${variant}_s$first-$((first + n - 1))"
+        if [ ! -f "$run/run.json" ]; then  # a finished run is reused (delete $RUNS/robust to retrain)
+          "$EQTRACK" train --system "$system" --variant "$variant" --seeds "$n" --first-seed "$first" \
+            --steps "${ROBUST_STEPS[$system]}" --out "$run" --overwrite --quiet
+        fi
+        runs+=("$run")
+        first=$((first + n))
+      done
+      "${PYTHON:-.venv/bin/python}" scripts/merge_variant_runs.py "policies/$system" "${runs[@]}"
     done
-    "${PYTHON:-.venv/bin/python}" scripts/merge_variant_runs.py "policies/$system" "${runs[@]}"
   done
 fi
 # The tracker's default per system: the best shipped policy (full reduction or robust, every seed) on the

@@ -22,16 +22,16 @@ from eqtrack_ros.variants import get_variant, reference_state, zero_offset_varia
 ZO = {"astrobee": "se3_robust_zo", "quadrotor": "se2xr_robust_zo"}
 
 
-def _policy(tmp_path, name, seed=0, tie=True):
+def _policy(tmp_path, name, seed=0, tie=True, variant=None):
     """A random zero-offset policy file with non-trivial normalisation statistics."""
-    system, v = make_system(name), get_variant(name, ZO[name])
+    system, v = make_system(name), get_variant(name, variant or ZO[name])
     rng = np.random.default_rng(seed)
     n = v.obs_size // 2
     sizes = [n, 16, system.action_dim]
     layers = [(0.5 * rng.standard_normal((a, b)), 0.2 * rng.standard_normal(b)) for a, b in zip(sizes[:-1], sizes[1:])]
     mean, var = 0.1 * rng.standard_normal(n), 0.5 + rng.random(n)
     mean2, var2 = (mean, var) if tie else (mean + 0.01, var)
-    path = save_policy(tmp_path / f"zo_{name}_{seed}", system, v, layers, np.zeros(system.action_dim),
+    path = save_policy(tmp_path / f"{v.name}_{seed}", system, v, layers, np.zeros(system.action_dim),
                        np.concatenate([mean, mean2]), np.concatenate([var, var2]), hidden=(16,))
     return system, v, path
 
@@ -66,17 +66,36 @@ def test_a_zero_offset_actor_needs_the_feedforward_lift():
         zero_offset_variant(get_variant("astrobee", "se3_robust"), "bad")
 
 
-@pytest.mark.parametrize("name", list(ZO))
-def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name):
-    system, v, path = _policy(tmp_path, name)
+def test_the_memory_kept_variant_keeps_the_memory_in_s0():
+    system, v = make_system("astrobee"), get_variant("astrobee", "se3_robust_zm")
+    ff = get_variant("astrobee", "se3_robust_ff")
+    assert v.zero_offset and v.layout == get_variant("astrobee", ZO["astrobee"]).layout
+    s = tracking.initial_state(system, jax.random.PRNGKey(4), v)
+    s = dataclasses.replace(s, memory=dataclasses.replace(s.memory, integral=jnp.array([0.2, -0.1, 0.05])))
+    o = np.asarray(v.observe(system, s))
+    np.testing.assert_allclose(o[ff.obs_size:], ff.observe(system, dataclasses.replace(s, x=s.x_d)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("name,variant", [("astrobee", "se3_robust_zo"), ("quadrotor", "se2xr_robust_zo"),
+                                          ("astrobee", "se3_robust_zm")])
+def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name, variant):
+    system, v, path = _policy(tmp_path, name, variant=variant)
     pol = load_policy(path, system)
     assert pol.zero_offset and pol.layers[0][0].shape[0] == v.obs_size // 2
     ctrl = pol.controller(system)
+    command = jax.jit(ctrl.command)
     s = tracking.initial_state(system, jax.random.PRNGKey(7), v)
-    on = dataclasses.replace(s, x=s.x_d, memory=robust.memory_init(system, v, dataclasses.replace(s, x=s.x_d)))
-    u_on = np.asarray(jax.jit(ctrl.command)(on))
-    np.testing.assert_allclose(u_on, np.asarray(system.clip(s.u_d)), rtol=1e-5, atol=1e-5)
-    assert not np.allclose(np.asarray(ctrl.command(s)), np.asarray(system.clip(s.u_d)), atol=1e-3)
+    u_d = np.asarray(system.clip(s.u_d))
+    fresh = robust.memory_init(system, v, dataclasses.replace(s, x=s.x_d))
+    on = dataclasses.replace(s, x=s.x_d, memory=fresh)
+    np.testing.assert_allclose(np.asarray(command(on)), u_d, rtol=1e-5, atol=1e-5)
+    assert not np.allclose(np.asarray(command(s)), u_d, atol=1e-3)
+    # on the reference with an integral: u_d when s0 keeps the memory (_zm), the integral acts when it does not (_zo)
+    wound = dataclasses.replace(on, memory=dataclasses.replace(fresh, integral=jnp.array([0.3, -0.2, 0.1])))
+    if v.name.endswith("_zm"):
+        np.testing.assert_allclose(np.asarray(command(wound)), u_d, rtol=1e-5, atol=1e-5)
+    else:
+        assert not np.allclose(np.asarray(command(wound)), u_d, atol=1e-3)
     # numpy and jax forward passes agree on the pair
     obs = np.asarray(jax.vmap(lambda k: v.observe(system, tracking.initial_state(system, k, v)))(
         jax.random.split(jax.random.PRNGKey(1), 64)))
