@@ -75,15 +75,13 @@ for system in $SYSTEMS; do
 done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each, trained together (vmapped) on the
 # system's recipe with a longer budget (the randomised MDP is harder; the curves still rose at the nominal one).
-# The zero-offset variants (issue 15 §5: N(p(s)) - N(p(s0)), exactly u_d on the reference) are trained the same way.
+# A variant listed here with a split of several numbers trains in that many processes (e.g. "4 6": seeds 0-3, 4-9).
 # ROBUST_SPLIT gives the seeds per process in order (the shipped files were trained with these splits, and are
 # reproduced with them; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
-declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust se3_robust_zo"
-                            [quadrotor]="se2xr_robust se2xr_robust_zo")
+declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust" [quadrotor]="se2xr_robust")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
-declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust]="10" [se2xr_robust]="10" [se3_robust_zo]="4 6"
-                         [se2xr_robust_zo]="4 6")
+declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust]="10" [se2xr_robust]="10")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do
     for variant in ${ROBUST_VARIANTS[$system]}; do
