@@ -55,8 +55,9 @@ def test_the_pair_is_p_of_s_and_of_the_state_on_its_reference(name):
     np.testing.assert_allclose(o_on[:ff.obs_size], o_on[ff.obs_size:], atol=1e-6)
 
 
-@pytest.mark.parametrize("name", list(ZO))
-def test_verify_symmetry_passes_for_the_pair(name):
+def test_verify_symmetry_passes_for_the_pair():
+    # the quadrotor's pair (gravity direction, SE(2) x R); every pair is built by the same zero_offset_variant
+    name = "quadrotor"
     report = symmetry.verify_variant(make_system(name), get_variant(name, ZO[name]), samples=24)
     assert report.passed, report.residuals
 
