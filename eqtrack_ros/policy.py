@@ -85,7 +85,7 @@ def policy_command(system, variant, s, layers, mean, var, clip, kind, activation
 
     obs = jnp.asarray(variant.observe(system, s), jnp.float32)
     return variant.command(system, s, actor_mean(jnp, layers, obs, mean, var, clip, kind, activation,
-                                                 getattr(variant, "zero_offset", False)))
+                                                 variant.zero_offset))
 
 
 def mlp(xp, layers, x, activation: str = "tanh"):
@@ -259,7 +259,7 @@ class Policy:
     @property
     def zero_offset(self) -> bool:
         """The variant's zero-offset actor (N(p(s)) - N(p(s0)); obs is the pair): see actor_mean."""
-        return bool(getattr(self.variant, "zero_offset", False))
+        return self.variant.zero_offset
 
     def mean_action(self, obs):
         """Deterministic normalised action π̃(p(s)) (jax-traceable; obs of shape (..., obs_size))."""
@@ -458,7 +458,7 @@ def _load_policy(stem: Path, system) -> Policy:
         raise PolicyError(f"{npath}: cannot read weights: {exc}") from None
 
     # a zero-offset actor's network sees one half of the pair (p(s), p(s0)) at a time
-    sizes = [obs_size // 2 if getattr(variant, "zero_offset", False) else obs_size, *hidden, act_size]
+    sizes = [obs_size // 2 if variant.zero_offset else obs_size, *hidden, act_size]
     expected = {}
     for i in range(len(sizes) - 1):
         expected[f"actor.{i}.w"] = (sizes[i], sizes[i + 1])
@@ -489,7 +489,7 @@ def _load_policy(stem: Path, system) -> Policy:
         raise PolicyError(f"{npath}: unexpected arrays {extra}")
     if np.any(arrays["obs_norm.var"] < 0):
         raise PolicyError(f"{npath}: negative variance in 'obs_norm.var'")
-    if getattr(variant, "zero_offset", False):
+    if variant.zero_offset:
         n = obs_size // 2
         for k in ("obs_norm.mean", "obs_norm.var"):  # both halves normalised alike, or π̃ is not 0 on the reference
             if not np.array_equal(arrays[k][:n], arrays[k][n:]):

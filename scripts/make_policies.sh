@@ -75,8 +75,8 @@ for system in $SYSTEMS; do
 done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each, trained together (vmapped) on the
 # system's recipe with a longer budget (the randomised MDP is harder; the curves still rose at the nominal one).
-# A variant listed here with a split of several numbers trains in that many processes (e.g. "4 6": seeds 0-3, 4-9).
-# ROBUST_SPLIT gives the seeds per process in order (the shipped files were trained with these splits, and are
+# ROBUST_VARIANTS lists each system's robust variants; ROBUST_SPLIT gives each variant's seeds per process in order
+# (e.g. "4 6": seeds 0-3, then 4-9, in two processes; the shipped files were trained with these splits, and are
 # reproduced with them; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
 declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust" [quadrotor]="se2xr_robust")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
