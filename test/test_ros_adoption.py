@@ -2,19 +2,25 @@
 reference sent mid-flight leave every odometry message answered, and the commands computed while one is
 being adopted are the old plan's; an absurd span is rejected and the tracker flies on.
 
+The old plan holds the quadrotor at p0 (odometry at p0, at rest: the command is hover thrust exactly), the
+new plans lie 5 m above it (the command climbs): each command says which plan computed it.
+
 Deterministic under CPU contention: odometry goes in lockstep (the next once the last is answered) and
-everything is counted, never timed. The old plan holds the quadrotor at p0 (odometry at p0, at rest: the
-command is hover thrust exactly), the new plans lie 5 m above it (the command climbs): each command says
-which plan computed it.
+everything is counted, never timed. How many answers fall inside the worker's real parse depends on who gets
+the CPU (on a loaded machine the test process can sleep through all of it), so the tracker runs with a test
+hook (fixtures/adoption_hold/sitecustomize.py) that holds the worker, after its real parse and check of the
+100 000 points, until the test has had odometry answered on the old plan: adoption off the control path is
+shown on a window the test controls (adoption on the control thread would leave that odometry unanswered).
 """
 
+import os
 import signal
 import subprocess
 import time
 
 import numpy as np
 import pytest
-from ros_testing import BIN, ros_env, use_domain
+from ros_testing import BIN, REPO, ros_env, use_domain
 
 pytestmark = pytest.mark.slow
 
@@ -31,7 +37,7 @@ def source_pauses(times, stale):
 
 
 @pytest.fixture(scope="module")
-def graph():
+def graph(tmp_path_factory):
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
@@ -40,7 +46,10 @@ def graph():
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-    env = ros_env()
+    hold = tmp_path_factory.mktemp("adoption_hold")
+    hook = str(REPO / "test" / "fixtures" / "adoption_hold")
+    env = ros_env(EQTRACK_TEST_HOLD_DIR=str(hold), EQTRACK_TEST_HOLD_BYTES="1000000",
+                  PYTHONPATH=os.pathsep.join(filter(None, [hook, os.environ.get("PYTHONPATH")])))
     use_domain(env)
     # limits raised above the 1e6-s / 100 000-point plans, so that they are really adopted (in the worker)
     tracker = subprocess.Popen(
@@ -52,7 +61,7 @@ def graph():
     node = rclpy.create_node("adoption_test")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    g = {"node": node, "wrench": [], "rotors": {}, "diag": [], "tracker": tracker}
+    g = {"node": node, "wrench": [], "rotors": {}, "diag": [], "tracker": tracker, "hold": hold}
     g["pub_odom"] = node.create_publisher(Odometry, "odom", reliable)
     g["pub_ref"] = node.create_publisher(MultiDOFJointTrajectory, "reference", latched)
     node.create_subscription(WrenchStamped, "cmd_wrench", lambda m: g["wrench"].append(m), reliable)
@@ -134,10 +143,11 @@ def serialised(traj):
     return serialize_message(convert.reference_msg(traj)), len(traj.times)
 
 
-def fly_through_adoption(g, k, msg, is_new):
+def fly_through_adoption(g, k, msg, is_new, held=0):
     """Publish a serialised reference mid-flight; lockstep odometry until the tracker has adopted it. Returns
     (k, answers on the old plan after the worker had the reference, answers on the new one before adoption
-    was reported)."""
+    was reported). held > 0: a message the hook holds (>= 1 MB); `held` more odometry are answered once the worker
+    has prepared it and waits, then it is released."""
     data, n_points = msg
     adopted_before = fresh_diag(g)["reference"]
     g["pub_ref"].publish(data)  # raw bytes: no seconds of serialisation here
@@ -145,19 +155,27 @@ def fly_through_adoption(g, k, msg, is_new):
         k += 1
         step(g, k)  # the reference is in flight (serialised, sent): keep flying
     old_during = new_early = 0
+    if held:
+        prepared, n_held = g["hold"] / "prepared", 0
+        while n_held < held:  # the worker's real parse and check, then the hold
+            n_held += prepared.exists()
+            k += 1
+            assert not is_new(step(g, k)), f"odometry {k}: the new plan before the worker released it"
+            old_during += 1
+            assert diag(g)["reference"] != f"{n_points} points" and k < 10**6, "adopted while held: hook not loaded?"
+        (g["hold"] / "release").touch()
     want = f"{n_points} points"
     while True:
         k += 1
-        force = step(g, k)
+        if is_new(step(g, k)):
+            new_early += 1  # computed on the new plan: adopted since the last diagnostics message
+        else:
+            assert new_early == 0, f"odometry {k}: the old plan again after the new one had answered"
+            old_during += 1
         d = fresh_diag(g)
         if d["reference"] == want and d["references_pending"] == "0":
             break
         assert k < 10**6
-        if is_new(force):
-            new_early += 1  # computed on the new plan: adopted between this diagnostics message and the last
-        else:
-            assert new_early == 0, f"odometry {k}: the old plan again after the new one had answered"
-            old_during += 1
     assert is_new(step(g, k + 1))
     return k + 1, old_during, new_early
 
@@ -187,13 +205,14 @@ def test_long_and_large_references_adopted_mid_flight(graph):
     # a 1e6-s span (1001 points): used to block the control thread 15 s; feasibility is now capped work
     k, old1, _ = fly_through_adoption(g, k, long_span, climbs)
     # 100 000 points back at p0: rclpy's deserialisation alone used to block it 14 s
-    k, old2, _ = fly_through_adoption(g, k, many_points, lambda f: not climbs(f))
+    k, old2, _ = fly_through_adoption(g, k, many_points, lambda f: not climbs(f), held=3)
     d = fresh_diag(g)
-    # answered on the old plan while the 100 000 points were parsed and checked in the worker (≈ 0.4 s of its
-    # time, 8 diagnostics periods, idle; more under load). The 1001-point plan is adopted in a few ms, often
-    # within the diagnostics period in which it arrives, so no count is asserted for it (old1 = 0 and 1 both
-    # occur): only that the switch is clean, old plan then new, checked in fly_through_adoption.
-    assert old2 >= 1, (old1, old2)
+    # answered on the old plan while the 100 000 points were parsed and checked in the worker (0.25-0.4 s of its
+    # time idle; how many answers fall in it is the scheduler's choice) and then while the hook held it: at least
+    # the 3 held ones. The 1001-point plan is adopted in a few ms, often within the diagnostics period in which it
+    # arrives, so no count is asserted for it (old1 = 0 and 1 both occur): only that the switch is clean, old plan
+    # then new, checked in fly_through_adoption.
+    assert old2 >= 3, (old1, old2)
     # no failsafe but those this process's own pauses as the odometry source could cause (test_ros_safety)
     assert int(d["failsafe_count"]) - episodes <= source_pauses(g["lockstep"], STALE) and d["mode"] == "tracking"
     assert int(d["commands"]) == int(d["accepted"]) >= k  # every odometry answered (each by its own stamp)
