@@ -81,7 +81,7 @@ done
 declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust" [quadrotor]="se2xr_robust")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
-declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust]="10" [se2xr_robust]="10")
+declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust]="10" [se2xr_robust]="5 5")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do
     for variant in ${ROBUST_VARIANTS[$system]}; do

@@ -230,7 +230,9 @@ def test_rotor_drag_is_a_body_force_proportional_to_thrust_and_body_velocity():
     assert lo <= drag.min() < lo + 0.1 * (hi - lo) and hi - 0.1 * (hi - lo) < drag.max() <= hi
     plain = _with_randomisation(system, rotor_drag=(0.0, 0.0))
     assert robust.noise_size(plain) == robust.noise_size(system) - 1
-    assert robust.section_hash(plain) == "a95c855bd5af5396"  # the quadrotor's section before rotor_drag existed
+    # the quadrotor's section before rotor_drag existed (and before its wind law was widened on 2026-12-22)
+    before = _with_randomisation(plain, wind_force=robust.WindForce(mean=(0.0, 0.0, 0.0), std=(0.15, 0.15, 0.05)))
+    assert robust.section_hash(before) == "a95c855bd5af5396"
 
 
 def test_rotor_drag_is_refused_for_a_system_without_rotors(tmp_path):

@@ -22,7 +22,7 @@ MARGIN = 1.5
 # se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
                         "astrobee": {"rms": 6.91, "rms_settled": 1.08},
-                        "quadrotor": {"rms": 3.88, "rms_settled": 0.489}}  # se2xr_robust seed 0 (se2xr: 3.61 / 0.277)
+                        "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}  # se2xr_robust seed 3, 2026-12-22 (se2xr: 3.61 / 0.277)
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
@@ -166,7 +166,7 @@ def test_lockstep_real_time_factor_throttles(tmp_path):
 
 # measured position RMS [cm] of the deployed quadrotor policy (policies/quadrotor/deployed.json) on the `realistic`
 # plant in this flight (30 s, seed 0); the nominally tuned geometric controller diverges on this plant
-REALISTIC_POSITION_CM = {"rms": 4.08, "rms_settled": 0.727}  # se2xr_robust seed 0, 2026-12-18
+REALISTIC_POSITION_CM = {"rms": 4.05, "rms_settled": 0.552}  # se2xr_robust seed 3 (wind σ 0.5 N), 2026-12-22
 
 
 def test_deployed_quadrotor_policy_flies_the_realistic_plant(tmp_path):

@@ -70,8 +70,8 @@ robust:                        # robust training (docs/robust_training.md); not 
     actuator_time_constant: [0.0, 0.04] # s
     rotor_drag: [0.0, 0.6]             # 1/s at hover thrust, both body axes (published 0.4-0.55: plants' realistic)
     wind_force:                # N, world: SE(2) x R rotates about e3 only: zero mean, equal x/y std
-      mean: [0.0, 0.0, 0.0]
-      std: [0.15, 0.15, 0.05]
+      mean: [0.0, 0.0, 0.0]    # std 0.5 N = 1 m/s^2 on 0.5 kg (was 0.15: the policy diverged in the
+      std: [0.5, 0.5, 0.15]    # constant-wind sweep beyond 1-2 m/s^2, the geometric controller not at 4)
   memory:
     integral_leak: 0.2         # 1/s
     integral_limit: 1.0        # m s
