@@ -155,6 +155,7 @@ def fly_through_adoption(g, k, msg, is_new, held=0):
         k += 1
         step(g, k)  # the reference is in flight (serialised, sent): keep flying
     old_during = new_early = 0
+    want = f"{n_points} points"
     if held:
         prepared, n_held = g["hold"] / "prepared", 0
         while n_held < held:  # the worker's real parse and check, then the hold
@@ -162,9 +163,9 @@ def fly_through_adoption(g, k, msg, is_new, held=0):
             k += 1
             assert not is_new(step(g, k)), f"odometry {k}: the new plan before the worker released it"
             old_during += 1
-            assert diag(g)["reference"] != f"{n_points} points" and k < 10**6, "adopted while held: hook not loaded?"
+            assert diag(g)["reference"] != want, "adopted while held: is the hook loaded?"
+            assert k < 10**6
         (g["hold"] / "release").touch()
-    want = f"{n_points} points"
     while True:
         k += 1
         if is_new(step(g, k)):

@@ -19,10 +19,11 @@ DURATION = 30.0
 MARGIN = 1.5
 # measured position RMS [cm] of the tracker's default policies (policies/<system>/deployed.json) in this flight
 # (seed 0, offset 0.2 -0.2 0.1 m). 2026-12-18: particle tr3xr3 seed 1 (the same file as before), Astrobee
-# se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here)
+# se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here);
+# 2026-12-22: quadrotor se2xr_robust seed 3, trained with wind σ 0.5 N (se2xr: 3.61 / 0.277)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
                         "astrobee": {"rms": 6.91, "rms_settled": 1.08},
-                        "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}  # se2xr_robust seed 3, 2026-12-22 (se2xr: 3.61 / 0.277)
+                        "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
