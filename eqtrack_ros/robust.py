@@ -10,6 +10,8 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         actuator_gain: [lo, hi]           # actuator i produces k_i y_i, each k_i ~ U(lo, hi)
         actuator_time_constant: [lo, hi]  # s, one tau ~ U(lo, hi) for every actuator: y' = (u - y) / tau
         rotor_drag: [lo, hi]              # 1/s (quadrotor), one d ~ U(lo, hi) for both body axes (plants' term)
+        command_delay: [lo, hi]           # control periods, D ~ U(lo, hi): the command sent at t_k acts from
+                                          # t_k + D dt (plants' term; the pending commands are part of the state)
         wind_force: {mean: [3], std: [3]} # N, world frame, constant per episode: W ~ N(mean, diag(std^2))
       memory:                     # what the policy carries between control steps (part of the MDP state)
         integral_leak: 0.5                # 1/s
@@ -38,6 +40,11 @@ Plant step, per control period dt (plants.PlantDynamics' lag and world-force fun
     point mass). With rotor drag (quadrotor), W is joined by the drag at the period's start, R F_d with the body
     force F_d = -(T / g) d (v_x, v_y, 0) (T the applied collective thrust; plants' rotor_drag with d_x = d_y = d,
     held over the period): body-frame, so G does not act on d, and R F_d rotates with R_g as a world force must.
+With a command delay D = d + phi (randomisation.command_delay; d whole periods, 0 <= phi < 1) y is joined by
+the last B = ceil(high) commands sent (the MDP state's `lag` is then the (B + 1, m) array (y, u_{k-B}, ..,
+u_{k-1})), and the period's actuator input is u_{k-d-1} on [0, phi dt), u_{k-d} on [phi dt, dt) (plants'
+command_delay): the lag is solved exactly over the two pieces and the system is driven by the period's mean
+output, as without a delay. Pending commands are actuator-space quantities (Ψ_g shifts them as it shifts u).
 Memory update (after the command u at s):
     z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) ),  a_prev+ = h(s, u).
 The norm bound (not a per-axis clip) keeps the update rotation-equivariant.
@@ -83,6 +90,7 @@ class Randomisation:
     actuator_time_constant: tuple[float, float] = (0.0, 0.0)  # s
     wind_force: WindForce = WindForce()
     rotor_drag: tuple[float, float] = (0.0, 0.0)  # 1/s at hover thrust, both body axes (quadrotor only)
+    command_delay: tuple[float, float] = (0.0, 0.0)  # control periods
 
 
 @dataclass(frozen=True)
@@ -135,6 +143,7 @@ RANGES = {  # what a randomisation range may span (values outside are almost sur
     "actuator_gain": (0.2, 2.0),
     "actuator_time_constant": (0.0, 1.0),
     "rotor_drag": (0.0, 5.0),
+    "command_delay": (0.0, 3.0),
 }
 
 
@@ -176,11 +185,12 @@ def section_of(system) -> RobustSection:
 
 
 def section_hash(system) -> str:
-    """Hash of the robust section. Terms added later (rotor_drag, precision) are left out while they are at their
-    defaults, so the policies trained before they existed still load."""
+    """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision) are left out while they
+    are at their defaults, so the policies trained before they existed still load."""
     d = config.to_dict(section_of(system))
-    if tuple(d["randomisation"].get("rotor_drag", (0.0, 0.0))) == (0.0, 0.0):
-        d["randomisation"].pop("rotor_drag", None)
+    for key in ("rotor_drag", "command_delay"):
+        if tuple(d["randomisation"].get(key, (0.0, 0.0))) == (0.0, 0.0):
+            d["randomisation"].pop(key, None)
     if float(d.get("precision", {}).get("weight", 0.0)) == 0.0:
         d.pop("precision", None)
     return config.stable_hash(d)
@@ -197,6 +207,18 @@ def precision_cost(system, x, x_d):
 
 def has_rotor_drag(system) -> bool:
     return tuple(section_of(system).randomisation.rotor_drag) != (0.0, 0.0)
+
+
+def delay_buffer(system) -> int:
+    """B: how many pending commands the state carries (ceil of the delay range's high end; 0 without a delay)."""
+    return int(math.ceil(section_of(system).randomisation.command_delay[1] - 1e-9))
+
+
+def initial_lag(system, u):
+    """The lag state at an episode's start: the actuators at u, and (with a delay) u pending B times."""
+    B = delay_buffer(system)
+    u = jnp.asarray(u, jnp.float32)
+    return u if B == 0 else jnp.broadcast_to(u, (B + 1,) + u.shape)
 
 
 def training_system(system):
@@ -231,6 +253,7 @@ class PlantParams:
     actuator_gain: jax.Array  # (m,)
     actuator_time_constant: jax.Array  # () s
     rotor_drag: jax.Array  # () 1/s (0 without the term)
+    command_delay: jax.Array  # () control periods (0 without the term)
 
 
 @jax.tree_util.register_dataclass
@@ -243,9 +266,9 @@ class Memory:
 
 
 def noise_size(system) -> int:
-    """Normal draws per episode: mass, inertia (3), gains (m), tau, wind (3), and rotor drag when randomised
-    (last, so that a section without it draws exactly as before the term existed)."""
-    return 1 + 3 + system.action_dim + 1 + 3 + (1 if has_rotor_drag(system) else 0)
+    """Normal draws per episode: mass, inertia (3), gains (m), tau, wind (3), then rotor drag and the command delay
+    when randomised (last, so that a section without them draws exactly as before the terms existed)."""
+    return 1 + 3 + system.action_dim + 1 + 3 + (1 if has_rotor_drag(system) else 0) + (1 if delay_buffer(system) else 0)
 
 
 def _uniform(z, lo_hi):
@@ -263,6 +286,8 @@ def draw(system, z):
         actuator_gain=_uniform(z[4:4 + m], r.actuator_gain),
         actuator_time_constant=_uniform(z[4 + m], r.actuator_time_constant),
         rotor_drag=_uniform(z[8 + m], r.rotor_drag) if has_rotor_drag(system) else jnp.float32(0.0),
+        command_delay=(_uniform(z[8 + m + int(has_rotor_drag(system))], r.command_delay) if delay_buffer(system)
+                       else jnp.float32(0.0)),
     )
     wind = jnp.asarray(r.wind_force.mean, jnp.float32) + jnp.asarray(r.wind_force.std, jnp.float32) * z[5 + m:8 + m]
     return params, wind
@@ -271,7 +296,7 @@ def draw(system, z):
 def nominal_params(system) -> PlantParams:
     m = system.action_dim
     return PlantParams(jnp.float32(1.0), jnp.ones(3, jnp.float32), jnp.ones(m, jnp.float32), jnp.float32(0.0),
-                       jnp.float32(0.0))
+                       jnp.float32(0.0), jnp.float32(0.0))
 
 
 def memory_size(system) -> int:
@@ -340,11 +365,36 @@ def plant_system(system, params: PlantParams):
     return type(system)(dataclasses.replace(prof, physical=dataclasses.replace(phys, **changes)))
 
 
+def _lag_piece(tau, h, c, y):
+    """(integral of the lag output over h seconds, output at its end) for the command c held from output y; h may
+    be 0 (traced: a delay's pieces)."""
+    on = tau > 0
+    t = jnp.where(on, tau, 1.0)
+    e = jnp.where(on, jnp.exp(-h / t), 0.0)
+    integral = jnp.where(on, c * h + (y - c) * t * (-jnp.expm1(-h / t)), c * h)
+    return integral, c + (y - c) * e
+
+
 def actuator(system, params: PlantParams, lag, u):
-    """(applied actuator output over the period, lag state after it) for command u; first-order lag, exact."""
-    e, mean = lag_factors(params.actuator_time_constant, system.dt, jnp)
-    applied, lag_next = lag_output(u, lag, e, mean)
-    return params.actuator_gain * applied, lag_next
+    """(applied actuator output over the period, lag state after it) for command u; first-order lag, exact. With
+    a command delay (delay_buffer > 0) lag is (y, pending commands) and the input switches at phi dt."""
+    B = delay_buffer(system)
+    if B == 0:
+        e, mean = lag_factors(params.actuator_time_constant, system.dt, jnp)
+        applied, lag_next = lag_output(u, lag, e, mean)
+        return params.actuator_gain * applied, lag_next
+    y, pending = lag[0], lag[1:]
+    full = jnp.concatenate([pending, u[None]], axis=0)  # u_{k-B} .. u_k
+    D = params.command_delay
+    d = jnp.clip(jnp.floor(D + 1e-6), 0, B)
+    phi = jnp.clip(D - d, 0.0, 1.0)
+    idx = (B - d).astype(jnp.int32)  # u_{k-d}
+    newer, older = full[idx], full[jnp.maximum(idx - 1, 0)]
+    dt, tau = system.dt, params.actuator_time_constant
+    i1, y1 = _lag_piece(tau, phi * dt, older, y)
+    i2, y2 = _lag_piece(tau, (1.0 - phi) * dt, newer, y1)
+    applied = (i1 + i2) / dt
+    return params.actuator_gain * applied, jnp.concatenate([y2[None], full[1:]], axis=0)
 
 
 def plant_step(system, params: PlantParams, wind, lag, x, u):

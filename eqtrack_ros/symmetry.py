@@ -155,7 +155,9 @@ def _robust_spread(system: System, s, key):
     if mem is not None:
         mem = dataclasses.replace(mem, integral=jax.random.normal(k1, (3,)) * 0.5,
                                   action=jax.random.uniform(k2, mem.action.shape, minval=-0.5, maxval=0.5))
-    return dataclasses.replace(s, lag=_sample_action(system, k3), memory=mem)
+    lag = jax.vmap(lambda k: _sample_action(system, k))(jax.random.split(k3, s.lag.shape[0])) if s.lag.ndim == 2 \
+        else _sample_action(system, k3)  # with a command delay: (y, pending commands)
+    return dataclasses.replace(s, lag=lag, memory=mem)
 
 
 def _distribution(system: System, variant: Variant, s, g, gs):

@@ -93,12 +93,14 @@ def robust_noise_size(system: System) -> int:
 
 def robust_initial_state(system: System, variant: Variant, z) -> TrackingState:
     """s_0 of a robust variant: (x, x_d, u_d) from the training system (robust rho/initial overrides), theta and
-    W drawn per episode, the actuators at u_d (lag y = u_d), memory reset (robust.memory_init)."""
+    W drawn per episode, the actuators at u_d (lag y = u_d; with a command delay u_d also pending), memory reset
+    (robust.memory_init)."""
 
     n = _noise_size(system)
     s = initial_state_from_noise(robust.training_system(system), z[:n])
     params, wind = robust.draw(system, z[n:])
-    s = TrackingState(x=s.x, x_d=s.x_d, u_d=s.u_d, t=s.t, plant=params, disturbance=wind, lag=s.u_d)
+    s = TrackingState(x=s.x, x_d=s.x_d, u_d=s.u_d, t=s.t, plant=params, disturbance=wind,
+                      lag=robust.initial_lag(system, s.u_d))
     return dataclasses.replace(s, memory=robust.memory_init(system, variant, s))
 
 

@@ -430,3 +430,61 @@ def test_evaluation_carries_the_memory_like_the_tracker(core):
         seen.append(float(jnp.sum((system.position(x) - system.position(x_d)) ** 2)) * 1e4)
         x = system.step(x, u)
     np.testing.assert_allclose(ev.sq["position_cm"][0, 0], seen, rtol=1e-3, atol=1e-6)
+
+
+def test_command_delay_holds_the_pending_commands_and_matches_the_plant_model():
+    """A randomised command delay D = d + phi: the state carries the last B = ceil(high) commands, the period's
+    input is u_{k-d-1} on [0, phi dt) and u_{k-d} after it; an integer delay without lag is the plant model's
+    (plants.PlantDynamics) step exactly, and a section without the term draws and hashes as before it existed."""
+    from eqtrack_ros.plants import model as plants
+
+    base = make_system("astrobee")
+    system, plain = (_with_randomisation(base, command_delay=r) for r in ((0.0, 1.5), (0.0, 0.0)))
+    assert robust.delay_buffer(system) == 2 and robust.delay_buffer(plain) == 0
+    v = get_variant("astrobee", "se3_robust")
+    s = tracking.initial_state(system, jax.random.PRNGKey(3), v)
+    assert s.lag.shape == (3, 6)
+    np.testing.assert_array_equal(s.lag, np.broadcast_to(s.u_d, (3, 6)))
+    params = robust.nominal_params(system)
+    cmds = [jnp.linspace(-0.5, 0.5, 6) * system.action_scale * (k + 1) for k in range(4)]
+    for D in (1.0, 2.0):
+        p = dataclasses.replace(params, command_delay=jnp.float32(D))
+        dyn = plants.PlantDynamics(plants.PlantModel(command_delay=D), system)
+        ps, lag, x_a, x_b = dyn.init(jax.random.PRNGKey(0), s.x, s.u_d), robust.initial_lag(system, s.u_d), s.x, s.x
+        for u in cmds:
+            x_a, lag = robust.plant_step(system, p, jnp.zeros(3), lag, x_a, u)
+            ps, x_b = dyn.step(ps, x_b, u)
+            np.testing.assert_allclose(x_a.r, x_b.r, atol=1e-6)
+            np.testing.assert_allclose(x_a.w, x_b.w, atol=1e-6)
+        np.testing.assert_array_equal(lag[1:], jnp.stack(cmds[-2:]))
+    # a fractional delay: the period's mean input is phi u_{k-1} + (1 - phi) u_k (no lag) ...
+    y0, u_prev, u = jnp.zeros(6), jnp.ones(6), 3.0 * jnp.ones(6)
+    lag = jnp.stack([y0, jnp.zeros(6), u_prev])
+    applied, nxt = robust.actuator(system, dataclasses.replace(params, command_delay=jnp.float32(0.25)), lag, u)
+    np.testing.assert_allclose(applied, 0.25 * 1.0 + 0.75 * 3.0, rtol=1e-6)
+    np.testing.assert_array_equal(nxt[1:], jnp.stack([u_prev, u]))
+    # ... and with a lag tau the output is solved exactly over both pieces: y(t) from y0 = 0
+    tau, dt, phi = 0.1, system.dt, 0.25
+    slow = dataclasses.replace(params, command_delay=jnp.float32(phi), actuator_time_constant=jnp.float32(tau))
+    applied, nxt = robust.actuator(system, slow, lag, u)
+    h1, h2 = phi * dt, (1 - phi) * dt
+    y1 = 1.0 * (1 - np.exp(-h1 / tau))
+    i1 = 1.0 * h1 - 1.0 * tau * (1 - np.exp(-h1 / tau))
+    y2 = 3.0 + (y1 - 3.0) * np.exp(-h2 / tau)
+    i2 = 3.0 * h2 + (y1 - 3.0) * tau * (1 - np.exp(-h2 / tau))
+    np.testing.assert_allclose(applied, (i1 + i2) / dt, rtol=1e-5)
+    np.testing.assert_allclose(nxt[0], y2, rtol=1e-5)
+    # D = 0 is the undelayed actuator
+    a0, _ = robust.actuator(system, dataclasses.replace(slow, command_delay=jnp.float32(0.0)), lag, u)
+    a1, _ = robust.actuator(plain, slow, y0, u)
+    np.testing.assert_allclose(a0, a1, rtol=1e-5)
+    # the draw covers the range; without the term: one draw fewer, the state's lag is y alone, the hash as before
+    z = jax.random.normal(jax.random.PRNGKey(0), (512, robust.noise_size(system)))
+    D = np.asarray(jax.vmap(lambda n: robust.draw(system, n)[0].command_delay)(z))
+    assert 0.0 <= D.min() < 0.15 and 1.35 < D.max() <= 1.5
+    assert robust.noise_size(plain) == robust.noise_size(system) - 1
+    assert tracking.initial_state(plain, jax.random.PRNGKey(3), v).lag.shape == (6,)
+    assert robust.section_hash(plain) == "3adad27da8d09944" != robust.section_hash(system)  # Astrobee's before it
+    # the randomised MDP with the pending commands in its state is still G-invariant (verify-symmetry)
+    report = symmetry.verify_variant(system, v, samples=16)
+    assert report.passed, report.residuals
