@@ -366,13 +366,12 @@ def plant_system(system, params: PlantParams):
 
 
 def _lag_piece(tau, h, c, y):
-    """(integral of the lag output over h seconds, output at its end) for the command c held from output y; h may
-    be 0 (traced: a delay's pieces)."""
-    on = tau > 0
-    t = jnp.where(on, tau, 1.0)
-    e = jnp.where(on, jnp.exp(-h / t), 0.0)
-    integral = jnp.where(on, c * h + (y - c) * t * (-jnp.expm1(-h / t)), c * h)
-    return integral, c + (y - c) * e
+    """(integral of the lag output over h seconds, output at its end) for the command c held from output y: the
+    plant model's lag_factors / lag_output over a traced h that may be 0 (a delay's pieces; nothing happens then)."""
+    some = h > 0
+    e, mean = lag_factors(tau, jnp.where(some, h, 1.0), jnp)
+    out_mean, y_end = lag_output(c, y, e, mean)
+    return jnp.where(some, h * out_mean, 0.0), jnp.where(some | (tau <= 0), y_end, y)  # no lag: the output is c
 
 
 def actuator(system, params: PlantParams, lag, u):
