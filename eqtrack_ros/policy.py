@@ -407,7 +407,7 @@ def load_policy(path, system=None) -> Policy:
 
 def _load_policy(stem: Path, system) -> Policy:
     # lazy: imports jax (start-up time of this module)
-    from .variants import get_variant
+    from .variants import for_system, get_variant
     from .systems import make_system
 
     jpath, npath = stem.with_suffix(".json"), stem.with_suffix(".npz")
@@ -430,6 +430,7 @@ def _load_policy(stem: Path, system) -> Policy:
     except ConfigError as exc:
         raise PolicyError(f"{jpath}: {exc}") from None
     _check_profile(jpath, meta, system)
+    variant = for_system(variant, system)  # a robust variant's memory fields: the running profile's
 
     obs_size = _require(meta, jpath, "observation", "size")
     layout = _require(meta, jpath, "observation", "layout")

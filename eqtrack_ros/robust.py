@@ -17,6 +17,7 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         integral_leak: 0.5                # 1/s
         integral_limit: 2.0               # m s, bound on |z|
         previous_action: true
+        action_history: 1                 # commands observed (a_prev = the last K, newest first); needs previous_action
       precision:                  # optional reward term for the settled error (training only; default off)
         weight: 0.0                       # w: the term is -w tanh(|r - r_d| / length), invariant under G
         length: 0.01                      # m: the error at which it reaches tanh(1) = 0.76 of w
@@ -31,7 +32,8 @@ The extended tracking state s = (x, x_d, u_d, theta, W, y, m): theta the per-epi
 frame / actuator space: G does not act on them), W the world-frame disturbance force (Φ_g rotates it:
 Group.act_state), y the actuator outputs of the first-order lag (actuator space; for a group that shifts
 actions, Ψ_g shifts y too), m the memory (z: a leaky, bounded integral of the world-frame position error
-r - r_d, which Φ_g rotates, observed as R^T z; a_prev: the previous normalised command h(s, u), invariant).
+r - r_d, which Φ_g rotates, observed as R^T z; a_prev: the previous normalised command h(s, u), invariant; with
+memory.action_history K > 1 the last K of them, newest first).
 
 Plant step, per control period dt (plants.PlantDynamics' lag and world-force functions, one lag segment):
     applied = u + (y - u) tau / dt (1 - e),  y+ = u + (y - u) e,  e = exp(-dt / tau)  (tau = 0: applied = u)
@@ -46,7 +48,9 @@ u_{k-1})), and the period's actuator input is u_{k-d-1} on [0, phi dt), u_{k-d} 
 command_delay): the lag is solved exactly over the two pieces and the system is driven by the period's mean
 output, as without a delay. Pending commands are actuator-space quantities (Ψ_g shifts them as it shifts u).
 Memory update (after the command u at s):
-    z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) ),  a_prev+ = h(s, u).
+    z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) ),  a_prev+ = h(s, u)
+    (history K > 1: a_prev+ = (h(s, u), a_prev[0], .., a_prev[K-2]): shifted, the oldest dropped; reset: K copies
+    of h(s, u_d)).
 The norm bound (not a per-axis clip) keeps the update rotation-equivariant.
 """
 
@@ -100,6 +104,7 @@ class MemoryConfig:
     integral_leak: float = 0.5  # 1/s
     integral_limit: float = 2.0  # m s
     previous_action: bool = True
+    action_history: int = 1  # K: the last K commands observed (newest first); 1 = a_prev alone
 
 
 @dataclass(frozen=True)
@@ -168,6 +173,11 @@ def check_section(sec: RobustSection, system_cls, where: str) -> None:
         raise ConfigError(f"{where}.memory.integral_leak must be >= 0 (1/s), got {m.integral_leak!r}")
     if not (math.isfinite(m.integral_limit) and m.integral_limit > 0):
         raise ConfigError(f"{where}.memory.integral_limit must be > 0 (m s), got {m.integral_limit!r}")
+    k = m.action_history
+    if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 16:
+        raise ConfigError(f"{where}.memory.action_history must be an integer in [1, 16] (commands), got {k!r}")
+    if k > 1 and not m.previous_action:
+        raise ConfigError(f"{where}.memory.action_history: {k} commands need previous_action: true")
     pr = sec.precision
     if not (math.isfinite(pr.weight) and pr.weight >= 0 and math.isfinite(pr.length) and pr.length > 0):
         raise ConfigError(f"{where}.precision: need weight >= 0 and length > 0 (m), got weight {pr.weight!r}, "
@@ -185,9 +195,11 @@ def section_of(system) -> RobustSection:
 
 
 def section_hash(system) -> str:
-    """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision) are left out while they
-    are at their defaults, so the policies trained before they existed still load."""
+    """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history)
+    are left out while they are at their defaults, so the policies trained before they existed still load."""
     d = config.to_dict(section_of(system))
+    if int(d["memory"].get("action_history", 1)) == 1:
+        d["memory"].pop("action_history", None)
     for key in ("rotor_drag", "command_delay"):
         if tuple(d["randomisation"].get(key, (0.0, 0.0))) == (0.0, 0.0):
             d["randomisation"].pop(key, None)
@@ -299,15 +311,21 @@ def nominal_params(system) -> PlantParams:
                        jnp.float32(0.0), jnp.float32(0.0))
 
 
+def action_history(system) -> int:
+    """K: the commands the memory holds (0 without previous_action)."""
+    mem = section_of(system).memory
+    return int(mem.action_history) if mem.previous_action else 0
+
+
 def memory_size(system) -> int:
-    return 3 + (system.action_dim if section_of(system).memory.previous_action else 0)
+    return 3 + system.action_dim * action_history(system)
 
 
 def memory_init(system, variant, s) -> Memory:
-    """m_0 = (0, h(s, u_d)): no integral, 'the previous command was the feedforward' (invariant)."""
-    mem = section_of(system).memory
-    a = variant.action_map(system, s, s.u_d) if mem.previous_action else jnp.zeros((0,), jnp.float32)
-    return Memory(integral=jnp.zeros(3, jnp.float32), action=jnp.asarray(a, jnp.float32))
+    """m_0 = (0, h(s, u_d) K times): no integral, 'the previous commands were the feedforward' (invariant)."""
+    k = action_history(system)
+    a = variant.action_map(system, s, s.u_d) if k else jnp.zeros((0,), jnp.float32)
+    return Memory(integral=jnp.zeros(3, jnp.float32), action=jnp.tile(jnp.asarray(a, jnp.float32), max(k, 1)))
 
 
 def memory_update(system, variant, s, u) -> Memory:
@@ -317,8 +335,13 @@ def memory_update(system, variant, s, u) -> Memory:
     z = decay * s.memory.integral + system.dt * (system.position(s.x) - system.position(s.x_d))
     n = jnp.linalg.norm(z)
     z = z * jnp.minimum(1.0, mem.integral_limit / jnp.maximum(n, 1e-12))
-    a = variant.action_map(system, s, u) if mem.previous_action else s.memory.action
-    return Memory(integral=z, action=jnp.asarray(a, jnp.float32))
+    k = action_history(system)
+    if not k:
+        return Memory(integral=z, action=s.memory.action)
+    a = jnp.asarray(variant.action_map(system, s, u), jnp.float32)
+    if k > 1:  # newest first, the oldest dropped
+        a = jnp.concatenate([a, s.memory.action[:-system.action_dim]])
+    return Memory(integral=z, action=a)
 
 
 def observe_memory(system, s):
@@ -331,23 +354,30 @@ def observe_memory(system, s):
 
 def memory_layout(system) -> tuple[tuple[str, int], ...]:
     z = ("R^T z", 3) if system.has_attitude else ("z", 3)
-    if section_of(system).memory.previous_action:
-        return (z, ("a_prev", system.action_dim))
-    return (z,)
+    k = action_history(system)
+    return (z, ("a_prev", system.action_dim * k)) if k else (z,)
 
 
 def memory_metadata(system) -> dict:
     """What the policy file records about the memory (checked against the running profile at load)."""
     mem = section_of(system).memory
-    return {
+    rule = ("z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)) (world frame, observed R^T z); "
+            "a_prev+ = h(s, u) (normalised command); reset: z = 0, a_prev = h(s, u_d)")
+    if int(mem.action_history) > 1:  # (a file from before the key existed has neither the key nor this rule)
+        rule = ("z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)) (world frame, observed "
+                "R^T z); a_prev+ = (h(s, u), a_prev[:-1 command]) (the last action_history normalised commands, "
+                "newest first); reset: z = 0, a_prev = h(s, u_d) action_history times")
+    meta = {
         "fields": [[n, k] for n, k in memory_layout(system)],
-        "rule": "z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)) (world frame, observed "
-                "R^T z); a_prev+ = h(s, u) (normalised command); reset: z = 0, a_prev = h(s, u_d)",
+        "rule": rule,
         "integral_leak": float(mem.integral_leak),
         "integral_limit": float(mem.integral_limit),
         "previous_action": bool(mem.previous_action),
         "dt": float(system.dt),
     }
+    if int(mem.action_history) > 1:
+        meta["action_history"] = int(mem.action_history)
+    return meta
 
 
 # ------------------------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from .variants import Variant, get_variant
+from .variants import Variant, for_system, get_variant
 from .systems import System, make_system
 from .robust import training_system
 from . import robust
@@ -111,9 +111,9 @@ class TrackingEnv:
         self.system = make_system(system) if isinstance(system, str) else system
         if variant is None or isinstance(variant, str):
             variant = get_variant(self.system.name, variant)
-        self.variant = variant
-        if self.variant.system != self.system.name:
-            raise ValueError(f"variant {self.variant.key} does not belong to system '{self.system.name}'")
+        if variant.system != self.system.name:
+            raise ValueError(f"variant {variant.key} does not belong to system '{self.system.name}'")
+        self.variant = for_system(variant, self.system)  # a robust variant's memory fields: this profile's
 
     @property
     def obs_size(self) -> int:

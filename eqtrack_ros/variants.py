@@ -57,6 +57,8 @@ class Variant:
     # a zero-offset policy (zero_offset_variant): the observation is the pair (p(s), p(s0)), s0 the state with the
     # robot on its reference, and the actor outputs N(p(s)) - N(p(s0)) (policy.actor_mean): 0 on the reference
     zero_offset: bool = False
+    # a robust variant: the memory's fields at the end of its (own half of the) layout, as registered
+    memory_fields: tuple[tuple[str, int], ...] = ()
 
     @property
     def key(self) -> str:
@@ -352,23 +354,48 @@ def _with_memory(observe):
     return observe_robust
 
 
-def robust_variant(base: Variant, name: str, group: Group | None = None, memory_action: int = 0,
-                   feedforward: bool = False) -> Variant:
+def _shipped_memory_layout(system_name: str) -> tuple[tuple[str, int], ...]:
+    # lazy: the registry is built at import, the profiles load (cached) on first use
+    from .robust import memory_layout
+    from .systems import make_system
+
+    return memory_layout(make_system(system_name))
+
+
+def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False) -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
-    The memory layout follows the shipped profile (`memory_action` = a_prev's size, 0 without it).
+    The registered layout's memory fields are the shipped profile's (robust.memory_layout); `for_system` gives a
+    user profile's (another memory.action_history, no previous_action).
 
     feedforward=True: the lift u = π̃(p(s)) + u_d (h(s, u) = u - u_d, normalised), so the reference's feedforward is
     exact and the policy learns the feedback only. It is a state-dependent reparametrisation of the actions, not a
     group: u_d is unchanged by every group here (body wrenches, rotor thrusts, and TR^3's forces are not acted on),
     so h is invariant and the quotient MDP is the same one (verify-symmetry checks it)."""
-    z = ("R^T z", 3) if base.system != "particle" else ("z", 3)
-    extra = (z,) + ((("a_prev", memory_action),) if memory_action else ())
+    extra = _shipped_memory_layout(base.system)
     lift, action_map = (lift_add_reference, action_map_subtract_reference) if feedforward else (base.lift,
                                                                                                base.action_map)
     described = "; lift u = π̃ + u_d" if feedforward else ""
     return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
                    action_map, base.description + "; robust: randomised plant, world disturbance, memory "
-                   "(z, a_prev)" + described, full_reduction=False, robust=True)
+                   "(z, a_prev)" + described, full_reduction=False, robust=True, memory_fields=extra)
+
+
+def for_system(variant: Variant, system) -> Variant:
+    """`variant` with the observation layout of `system`'s profile: a robust variant's memory fields follow the
+    profile's `robust.memory` (robust.memory_layout), so a user profile that observes, say, the last 8 commands
+    trains and loads with that layout; every other variant (and the shipped profiles) is returned unchanged."""
+    if not variant.robust:
+        return variant
+    from .robust import memory_layout  # (circular at import: robust imports nothing from here, variants does)
+
+    fields = memory_layout(system)
+    if fields == variant.memory_fields:
+        return variant
+    n = len(variant.memory_fields)
+    own = variant.layout[:len(variant.layout) // 2] if variant.zero_offset else variant.layout
+    base = own[:len(own) - n] + fields
+    layout = base + _prefixed("ref.", base) if variant.zero_offset else base
+    return dataclasses.replace(variant, layout=layout, memory_fields=fields)
 
 
 # The particle's robust variant is TR^3 (it observes u_d), not TR^3 x R^3: with the plant's mass or actuator gain
@@ -384,14 +411,13 @@ def register_robust(variant: Variant) -> Variant:
     return variant
 
 
-register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust", memory_action=3))
-register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust", memory_action=6))
-register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust", memory_action=4))
+register_robust(robust_variant(VARIANTS[("particle", "tr3")], "tr3_robust"))
+register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust"))
+register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust"))
 # the same with the feedforward lift u = π̃ + u_d (issue 15 §5: settled precision; the particle's deployed tr3xr3
 # has that lift already)
-register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", memory_action=6, feedforward=True))
-register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", memory_action=4,
-                               feedforward=True))
+register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", feedforward=True))
+register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", feedforward=True))
 
 
 def reference_state(system, variant: Variant, s, keep_memory: bool = False):
@@ -466,7 +492,8 @@ def variant_names(system: str) -> list[str]:
 
 
 def get_variant(system: str, name: str | None = None) -> Variant:
-    """Look up a registered variant; None means the system's full reduction."""
+    """Look up a registered variant; None means the system's full reduction. (A robust variant's layout is the
+    shipped profile's: `for_system` adapts it to another profile.)"""
     if name is None:
         name = full_reduction(system)
     try:

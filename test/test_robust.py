@@ -112,7 +112,7 @@ def test_particle_tr3xr3_is_not_a_symmetry_with_mass_or_gain_error():
     """Shifting u and u_d by the same force moves x and x_d differently when the plant's mass/gain differ from
     the model's: the TR^3 x R^3 reduction is broken by randomisation; with only W and a lag it holds."""
     system = make_system("particle")
-    v = robust_variant(VARIANTS[("particle", "tr3xr3")], "tr3xr3_robust", memory_action=3)
+    v = robust_variant(VARIANTS[("particle", "tr3xr3")], "tr3xr3_robust")
     report = symmetry.verify_variant(system, v, samples=SAMPLES)
     assert not report.passed and report.residuals["transition"] > 1e-3, report.residuals
     ok = _with_randomisation(system, mass_scale=(1.0, 1.0), actuator_gain=(1.0, 1.0))

@@ -52,6 +52,7 @@ robust:                        # robust training (docs/robust_training.md); not 
     inertia_scale: [0.85, 1.15]        # per axis, independently
     actuator_gain: [0.9, 1.1]          # per wrench channel
     actuator_time_constant: [0.0, 0.15] # s
+    command_delay: [0.0, 1.5]          # control periods (the realistic plant has 1 period and 0.1 s of lag)
     wind_force:                # N, world: isotropic (SE(3) rotates every direction)
       mean: [0.0, 0.0, 0.0]
       std: [0.05, 0.05, 0.05]
@@ -59,6 +60,7 @@ robust:                        # robust training (docs/robust_training.md); not 
     integral_leak: 0.1         # 1/s
     integral_limit: 2.0        # m s
     previous_action: true
+    action_history: 4          # the last 4 commands: with the delay, what is still pending (notes/delay_2026-12-22)
   envelope:
     max_speed: 0.4             # m/s
     max_angular_rate: 0.4      # rad/s
