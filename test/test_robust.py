@@ -40,7 +40,7 @@ def test_verify_passes_for_the_randomised_full_reductions(name):
     assert report.passed, report.residuals
     # the memory is observed: dim S counts it, and p keeps exactly dim S - dim G directions
     plain = symmetry.verify_variant(system, get_variant(name, ROBUST[name].replace("_robust", "")), samples=8)
-    assert report.state_dim == plain.state_dim + 3 + system.action_dim
+    assert report.state_dim == plain.state_dim + robust.memory_size(system)
     assert report.rank == (report.state_dim - report.group_dim,) * 2
 
 
@@ -299,9 +299,69 @@ def test_memory_update_rule():
     m1 = robust.memory_update(system, v, s, u)
     want = np.exp(-mem.integral_leak * system.dt) * z + system.dt * (s.x.r - s.x_d.r)
     np.testing.assert_allclose(m1.integral, want, rtol=1e-5, atol=1e-7)
-    np.testing.assert_allclose(m1.action, system.to_normalised(u), rtol=1e-5)
+    k = mem.action_history  # the newest command first, the older ones shifted by one
+    np.testing.assert_allclose(m1.action[:6], system.to_normalised(u), rtol=1e-5)
+    np.testing.assert_array_equal(m1.action[6:], s.memory.action[:6 * (k - 1)])
     big = dataclasses.replace(s, memory=dataclasses.replace(s.memory, integral=jnp.array([100.0, 0.0, 0.0])))
     assert abs(float(jnp.linalg.norm(robust.memory_update(system, v, big, u).integral)) - mem.integral_limit) < 1e-4
+
+
+def _with_memory(system, **changes):
+    sec = system.profile.robust
+    sec = dataclasses.replace(sec, memory=dataclasses.replace(sec.memory, **changes))
+    return type(system)(dataclasses.replace(system.profile, robust=sec))
+
+
+def test_action_history_shifts_the_last_k_commands_and_the_layout_follows_the_profile():
+    """memory.action_history K: a_prev is the last K normalised commands, newest first (reset: K copies of
+    h(s, u_d)); the variant's layout, the policy file's memory record and the section hash follow the profile,
+    and K = 1 is the memory (and hash) of the files trained before the key existed."""
+    from eqtrack_ros.variants import for_system
+
+    base = make_system("quadrotor")
+    for k in (1, 3):
+        system = _with_memory(base, action_history=k)
+        v = for_system(get_variant("quadrotor", "se2xr_robust_zm"), system)
+        assert v.layout[-1] == ("ref.a_prev", 4 * k) and v.obs_size == 2 * (get_variant("quadrotor", "se2xr").obs_size
+                                                                               + 3 + 4 * k)
+        env = tracking.TrackingEnv(system, "se2xr_robust_zm")
+        assert env.variant.layout == v.layout
+        obs, s = env.reset(jax.random.PRNGKey(1))
+        assert obs.shape == (v.obs_size,) and s.memory.action.shape == (4 * k,)
+        h0 = v.action_map(system, s, s.u_d)
+        np.testing.assert_allclose(s.memory.action, np.tile(h0, k), rtol=1e-6)
+        cmds = [s.u_d + 0.1 * (j + 1) for j in range(k + 1)]
+        for u in cmds:
+            s = dataclasses.replace(s, memory=robust.memory_update(system, v, s, u))
+        want = [v.action_map(system, s, u) for u in cmds[::-1][:k]]  # newest first (h = u - u_d: s's u_d)
+        np.testing.assert_allclose(s.memory.action, np.concatenate(want), rtol=1e-5, atol=1e-6)
+        meta = robust.memory_metadata(system)
+        assert meta["fields"][-1] == ["a_prev", 4 * k] and ("action_history" in meta) == (k > 1)
+    assert robust.section_hash(_with_memory(base, action_history=1)) == robust.section_hash(base)
+    assert robust.section_hash(_with_memory(base, action_history=2)) != robust.section_hash(base)
+    # the randomised MDP with a history is still G-invariant
+    report = symmetry.verify_variant(_with_memory(base, action_history=3), get_variant("quadrotor", "se2xr_robust"),
+                                     samples=16)
+    assert report.passed, report.residuals
+
+
+@pytest.mark.parametrize("bad,match", [(0, "integer in \\[1, 16\\]"), (2.5, "integer"), (True, "integer"),
+                                       (17, "integer in")])
+def test_action_history_must_be_a_small_positive_integer(tmp_path, bad, match):
+    import yaml
+
+    from eqtrack_ros.systems import PROFILE_DIR
+
+    data = yaml.safe_load((PROFILE_DIR / "quadrotor.yaml").read_text())
+    data["robust"]["memory"]["action_history"] = bad
+    p = tmp_path / "q.yaml"
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match=match):
+        make_system("quadrotor", p)
+    data["robust"]["memory"].update(action_history=2, previous_action=False)
+    p.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="need previous_action: true"):
+        make_system("quadrotor", p)
 
 
 # --- the policy file and the tracker core ---------------------------------------------------------
@@ -321,8 +381,10 @@ def _robust_policy(tmp_path, name="astrobee", seed=0):
 def test_policy_file_records_the_memory_and_refuses_another(tmp_path):
     system, path = _robust_policy(tmp_path)
     meta = json.loads(path.read_text())
-    assert meta["observation"]["layout"][-2:] == [["R^T z", 3], ["a_prev", 6]]
+    k = system.profile.robust.memory.action_history  # Astrobee's profile: the last 4 commands
+    assert k == 4 and meta["observation"]["layout"][-2:] == [["R^T z", 3], ["a_prev", 6 * k]]
     assert meta["memory"]["integral_leak"] == system.profile.robust.memory.integral_leak
+    assert meta["memory"]["action_history"] == k
     assert meta["robust"]["hash"] == robust.section_hash(system)
     pol = load_policy(path, system)
     assert pol.controller(system).memory_init is not None
@@ -336,6 +398,18 @@ def test_policy_file_records_the_memory_and_refuses_another(tmp_path):
     path.write_text(json.dumps(meta))
     with pytest.raises(PolicyError, match="robust section"):
         load_policy(path, system)
+    # a file trained with one command in the memory (Astrobee's files before the history) is refused by name
+    from eqtrack_ros.variants import for_system
+
+    old = _with_memory(system, action_history=1)
+    v1 = for_system(get_variant("astrobee", ROBUST["astrobee"]), old)
+    assert v1.obs_size == get_variant("astrobee", ROBUST["astrobee"]).obs_size - 18
+    layers = [(np.zeros((v1.obs_size, 8)), np.zeros(8)), (np.zeros((8, 6)), np.zeros(6))]
+    one = save_policy(tmp_path / "k1", old, v1, layers, np.zeros(6), np.zeros(v1.obs_size), np.ones(v1.obs_size),
+                      hidden=(8,))
+    assert load_policy(one, old).obs_size == v1.obs_size
+    with pytest.raises(PolicyError, match="observation size"):
+        load_policy(one, system)
 
 
 @pytest.fixture(scope="module")
@@ -484,7 +558,8 @@ def test_command_delay_holds_the_pending_commands_and_matches_the_plant_model():
     assert 0.0 <= D.min() < 0.15 and 1.35 < D.max() <= 1.5
     assert robust.noise_size(plain) == robust.noise_size(system) - 1
     assert tracking.initial_state(plain, jax.random.PRNGKey(3), v).lag.shape == (6,)
-    assert robust.section_hash(plain) == "3adad27da8d09944" != robust.section_hash(system)  # Astrobee's before it
+    # Astrobee's section before the delay and the command history (the hash its se3_robust files recorded)
+    assert robust.section_hash(_with_memory(plain, action_history=1)) == "3adad27da8d09944" != robust.section_hash(system)
     # the randomised MDP with the pending commands in its state is still G-invariant (verify-symmetry)
     report = symmetry.verify_variant(system, v, samples=16)
     assert report.passed, report.residuals

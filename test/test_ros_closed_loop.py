@@ -20,9 +20,11 @@ MARGIN = 1.5
 # measured position RMS [cm] of the tracker's default policies (policies/<system>/deployed.json) in this flight
 # (seed 0, offset 0.2 -0.2 0.1 m). 2026-12-18: particle tr3xr3 seed 1 (the same file as before), Astrobee
 # se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here);
-# 2026-12-22: quadrotor se2xr_robust seed 3, trained with wind σ 0.5 N (se2xr: 3.61 / 0.277)
+# 2026-12-22: quadrotor se2xr_robust seed 3, trained with wind σ 0.5 N (se2xr: 3.61 / 0.277); Astrobee
+# se3_robust_zm seed 5 (the command history; se3_robust seed 2 was 6.91 / 1.08: the zero-offset actor settles on
+# the reference, its transient is slower)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
-                        "astrobee": {"rms": 6.91, "rms_settled": 1.08},
+                        "astrobee": {"rms": 7.66, "rms_settled": 0.00625},
                         "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
