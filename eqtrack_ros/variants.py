@@ -21,8 +21,9 @@ import jax.numpy as jnp
 
 from . import lie
 from .config import ConfigError
+from .systems import make_system
 from .systems.rigid_body import random_rotation
-from .robust import memory_init, observe_memory
+from .robust import memory_init, memory_layout, observe_memory
 
 Array = jax.Array
 
@@ -355,11 +356,7 @@ def _with_memory(observe):
 
 
 def _shipped_memory_layout(system_name: str) -> tuple[tuple[str, int], ...]:
-    # lazy: the registry is built at import, the profiles load (cached) on first use
-    from .robust import memory_layout
-    from .systems import make_system
-
-    return memory_layout(make_system(system_name))
+    return memory_layout(make_system(system_name))  # the shipped profile (loaded once, cached)
 
 
 def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False) -> Variant:
@@ -386,8 +383,6 @@ def for_system(variant: Variant, system) -> Variant:
     trains and loads with that layout; every other variant (and the shipped profiles) is returned unchanged."""
     if not variant.robust:
         return variant
-    from .robust import memory_layout  # (circular at import: robust imports nothing from here, variants does)
-
     fields = memory_layout(system)
     if fields == variant.memory_fields:
         return variant
