@@ -205,10 +205,14 @@ def test_sigkill_takes_every_child_and_leaves_a_recoverable_bag(tmp_path):
 # --- SIGINT during start-up ---------------------------------------------------------------------------------
 
 
-def test_sigint_during_startup_leaves_no_unfinished_bag(tmp_path):
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_sigint_during_startup_leaves_no_unfinished_bag(tmp_path, inherited):
+    """inherited="ignored": closed_loop started the way a non-interactive shell starts `closed_loop ... &` (SIGINT
+    ignored, so Python installs no KeyboardInterrupt handler); SIGINT must stop it all the same."""
     bag = tmp_path / "bag"
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if inherited == "ignored" else None
     proc = subprocess.Popen([str(BIN / "closed_loop"), "--system", "particle", "--controller", "pd", "--duration",
-                             "30", "--bag", str(bag)], env=ros_env(), cwd=tmp_path,
+                             "30", "--bag", str(bag)], env=ros_env(), cwd=tmp_path, preexec_fn=ignore,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
     kids = []
     try:

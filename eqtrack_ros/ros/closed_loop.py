@@ -449,6 +449,11 @@ def main(argv=None) -> int:
     # SIGTERM (a `timeout`, a CI runner) unwinds like SIGINT, so fly()'s cleanup stops the four processes
     # instead of leaving them running
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    # started in the background by a non-interactive shell (`closed_loop ... &` in a script), a process inherits
+    # SIGINT ignored, and Python then installs no KeyboardInterrupt handler: SIGINT must still stop the flight and
+    # finalise the bag, so take it back (found by a fresh-clone test run started that way, 2026-12-22)
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
     try:  # the nodes inherit these settings; a bad one would stop each of them, so say it once, here
         settings = process_settings()
