@@ -18,7 +18,8 @@ $(STAMP): setup.py setup.cfg package.xml
 	touch $(STAMP)
 
 # Everything (what CI runs), and the in-process part: no ROS processes, no DDS, no colcon (the `ros` marker,
-# set by test/conftest.py).
+# set by test/conftest.py). Both persist XLA compilations (test/conftest.py: the nodes' cache, $EQTRACK_JAX_CACHE,
+# safe to delete; `EQTRACK_JAX_CACHE= make test` runs cold, as a fresh machine does).
 test: $(STAMP)
 	$(VPY) -m pytest -q --durations=25 test
 

@@ -70,7 +70,8 @@ setup(
               + ['eqtrack_sim']
               + ['eqtrack_sim.' + p for p in find_packages(where='sim/eqtrack_sim')]),
     package_dir={'eqtrack_sim': 'sim/eqtrack_sim'},
-    package_data={PACKAGE_NAME: ['systems/profiles/*.yaml', 'training/recipes/*.yaml', 'plants/sets/*.yaml']},
+    package_data={PACKAGE_NAME: ['systems/profiles/*.yaml', 'training/recipes/*.yaml', 'plants/sets/*.yaml',
+                                'ros/fastdds_discovery.xml']},
     data_files=data_files,
     zip_safe=False,
     install_requires=[

@@ -47,6 +47,18 @@ def is_ros_test(item) -> bool:
 
 def pytest_configure(config):
     config.addinivalue_line("markers", "ros: starts ROS processes, real DDS or colcon (left out by `make test-fast`)")
+    # One persistent XLA compile cache for the whole session, from its start: the node executables' own
+    # (ros.process.enable_compile_cache: $EQTRACK_JAX_CACHE, default ~/.cache/eqtrack_ros/jax, safe to delete;
+    # EQTRACK_JAX_CACHE= turns it off, a cold run). Many tests compile the same programs (an evaluation of the
+    # same controller, a verify-symmetry of the same system); most of the in-process suite's time is that.
+    # Until 2026-12-22 two module fixtures (test_replay, test_offline_replay) turned it on midway, so the modules
+    # after them ran warm and those before cold (test_robust.py alone 315 s cold, 34 s in the suite): now every
+    # module runs the same way whatever the order. `make test-fast` names a cache of its own
+    # (JAX_COMPILATION_CACHE_DIR), which wins.
+    if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        from eqtrack_ros.ros.process import enable_compile_cache
+
+        enable_compile_cache()
 
 
 def pytest_collection_modifyitems(config, items):

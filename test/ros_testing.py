@@ -20,8 +20,12 @@ FIXTURE_BAGS = REPO / "test" / "fixtures" / "bags"
 
 
 def ros_env(**extra) -> dict:
-    """A child environment on a random domain, loopback only, so parallel runs never cross-talk."""
-    env = dict(os.environ)
+    """A child environment on a random domain, loopback only, so parallel runs never cross-talk, with the Fast DDS
+    discovery profile closed_loop gives its nodes (process.flight_discovery_env; yours if you set one): a process
+    started after another then finds it within 0.25 s, not at its next announcement up to 3 s later."""
+    from eqtrack_ros.ros.process import flight_discovery_env
+
+    env = flight_discovery_env(dict(os.environ))
     env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 200))
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_LOCALHOST_ONLY", None)

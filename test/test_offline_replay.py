@@ -17,13 +17,6 @@ FIXTURE = Path(__file__).resolve().parent / "fixtures" / "bags" / "particle"
 BAD_INDEX = 40  # the odometry message whose payload is cut
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _compile_cache():
-    from eqtrack_ros.ros.process import enable_compile_cache
-
-    enable_compile_cache()
-
-
 def corrupt_copy(tmp_path: Path) -> tuple[Path, int]:
     """The particle fixture bag rewritten message by message, odom message BAD_INDEX cut to 12 bytes (rosbags:
     SerdeError, buffer smaller than requested). Returns (bag, log time of the cut message)."""

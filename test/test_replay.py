@@ -35,14 +35,6 @@ SYSTEMS = SYSTEM_NAMES  # each needs its fixture bag (scripts/make_fixture_bags.
 TOL_REL = 1e-5
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _compile_cache():
-    """Persist XLA compilations as the nodes do: the same control steps are compiled by several tests."""
-    from eqtrack_ros.ros.process import enable_compile_cache
-
-    enable_compile_cache()
-
-
 def fixture(system: str) -> Path:
     path = FIXTURES / system
     if not (path / "metadata.yaml").is_file():

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from ros_testing import ros_env
 
 from eqtrack_ros.references import planned
 from eqtrack_ros.systems import odometry
@@ -415,6 +416,34 @@ def test_node_executables_dispatch_jax_synchronously():
             "assert jax.config.values['jax_cpu_enable_async_dispatch']; synchronous_dispatch(); "
             "assert not jax.config.values['jax_cpu_enable_async_dispatch']")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_closed_loop_flights_announce_participants_often_unless_a_dds_profile_is_set():
+    """flight_discovery_env: the shipped Fast DDS profile (a participant announced every 0.25 s) for closed_loop's
+    children; a profile of the user's or another RMW left alone; and Fast DDS loads the file without an error."""
+    import subprocess
+    import sys
+    import xml.etree.ElementTree as ET
+
+    from eqtrack_ros.ros.process import FLIGHT_DISCOVERY_PROFILE, flight_discovery_env
+
+    env = flight_discovery_env({"PATH": "/bin", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"})
+    assert env == {"PATH": "/bin", "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+                   "FASTRTPS_DEFAULT_PROFILES_FILE": FLIGHT_DISCOVERY_PROFILE}
+    assert flight_discovery_env({})["FASTRTPS_DEFAULT_PROFILES_FILE"] == FLIGHT_DISCOVERY_PROFILE
+    for own in ({"FASTRTPS_DEFAULT_PROFILES_FILE": "/mine.xml"}, {"FASTDDS_DEFAULT_PROFILES_FILE": "/mine.xml"},
+                {"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}):
+        assert flight_discovery_env(own) == own
+    ns = {"d": "http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"}
+    root = ET.parse(FLIGHT_DISCOVERY_PROFILE).getroot()
+    lease = root.find("d:participant/d:rtps/d:builtin/d:discovery_config/d:leaseAnnouncement", ns)
+    assert root.find("d:participant", ns).get("is_default_profile") == "true"
+    assert (int(lease.find("d:sec", ns).text), int(lease.find("d:nanosec", ns).text)) == (0, 250_000_000)
+    # Fast DDS parses it (a malformed or unknown element is an XMLPARSER error on stderr, and the node still starts)
+    code = "import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); n.destroy_node(); rclpy.shutdown()"
+    run = subprocess.run([sys.executable, "-c", code], env=flight_discovery_env(ros_env()), capture_output=True,
+                         text=True, timeout=120)
+    assert run.returncode == 0 and "XMLPARSER" not in run.stdout + run.stderr, run.stdout + run.stderr
 
 
 # A robot's odometry clock is epoch time: ~1.7e9 s. The reference is sampled at stamp - start (float64), and the

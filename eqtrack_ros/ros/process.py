@@ -114,6 +114,22 @@ def process_settings() -> dict:
     return {"executor": executor_kind(), "timer_slack_ns": timer_slack_ns()}
 
 
+FLIGHT_DISCOVERY_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "fastdds_discovery.xml")
+_PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+
+
+def flight_discovery_env(env: dict) -> dict:
+    """`env` with Fast DDS's default profile set to FLIGHT_DISCOVERY_PROFILE (a participant announced every 0.25 s
+    instead of 3 s), for the processes closed_loop starts together; unchanged when `env` names a Fast DDS profile
+    file of its own or another RMW. Without it a flight's recorder, up seconds before the nodes that import jax,
+    was unknown to them until its next announcement: each flight waited 1.8-2.0 s (docs/startup.md)."""
+    if any(env.get(name) for name in _PROFILE_VARIABLES):
+        return dict(env)
+    if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") not in ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp"):
+        return dict(env)
+    return {**env, "FASTRTPS_DEFAULT_PROFILES_FILE": FLIGHT_DISCOVERY_PROFILE}
+
+
 def executor_kind(default: str = "lean") -> str:
     """$EQTRACK_EXECUTOR (unset: `default`), checked: ValueError naming the choices."""
     kind = os.environ.get("EQTRACK_EXECUTOR") or default
