@@ -2,6 +2,7 @@
 
     XLA_FLAGS="--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1" \
       .venv/bin/python bench/cold_step.py [--system quadrotor] [--steps 2000] [--gaps 0 0.001 0.003 0.01 -0.01] [--json F]
+                                          [--stages]
 
 Per step, in one process, no ROS graph: parse the odometry's CDR bytes (tracker.wire.parse_odometry), the control
 step (TrackerCore.on_odometry), serialise the commands (convert.RotorCDR / WrenchStampedCDR) — what the tracker's
@@ -33,12 +34,66 @@ def _stats(ms):
     return {"p50": float(np.percentile(ms, 50)), "p99": float(np.percentile(ms, 99))}
 
 
+STAGES = ("parse", "checks", "input", "mode", "window", "jit_step", "to_host", "result", "serialise")
+
+
+def _stages(system, traj, data, rotors, wrench, gap, steps):
+    """The parts of the odometry callback, each timed (ms p50 / p99) after `gap`: what TrackerCore.on_odometry does
+    while tracking, step by step, through its internals (a diagnosis, not the code path itself)."""
+    from eqtrack_ros.tracker.core import TrackerCore
+    from eqtrack_ros.tracker.wire import parse_odometry
+
+    core = TrackerCore(system, core_controller(system))
+    core.set_reference(traj)
+    t = {k: [] for k in STAGES}
+    pc, m = time.perf_counter, system.action_dim
+    for k in range(steps):
+        _wait(gap)
+        t0 = pc()
+        odom = parse_odometry(data[k])
+        t1 = pc()
+        core.odometry_problem(odom)
+        t2 = pc()
+        v = core._step_input(odom.position, odom.orientation, odom.angular, odom.linear)
+        t3 = pc()
+        core.desired_mode(odom.stamp)
+        tau = np.float32(odom.stamp - core.trajectory.start)
+        t4 = pc()
+        window = core._packed.window(tau)
+        t5 = pc()
+        result = core._track_step(window, tau, v)
+        t6 = pc()
+        out = np.asarray(result, np.float64)
+        t7 = pc()
+        u = np.clip(out[:m], core.lower, core.upper)
+        _ = out[m + 6] > 0.5 and np.isfinite(out).all()
+        t8 = pc()
+        if rotors is not None:
+            rotors.serialize(u)
+        t9 = pc()
+        for key, a, b in zip(STAGES, (t0, t1, t2, t3, t4, t5, t6, t7, t8), (t1, t2, t3, t4, t5, t6, t7, t8, t9)):
+            t[key].append((b - a) * 1e3)
+    row = {"gap_s": gap, **{key: _stats(v) for key, v in t.items()}}
+    print(f"gap {gap:+.3f} s: " + "  ".join(f"{key} {row[key]['p50']:.3f}/{row[key]['p99']:.3f}" for key in STAGES)
+          + f"  sum of p50 {sum(row[key]['p50'] for key in STAGES):.3f} (ms p50/p99)", flush=True)
+    return row
+
+
+def core_controller(system):
+    from eqtrack_ros.tracker.core import make_tracker_controller
+
+    return make_tracker_controller(system.name, "policy")[1]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--system", default="quadrotor")
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--gaps", type=float, nargs="+", default=[0.0, 0.001, 0.003, 0.01, -0.01])
     ap.add_argument("--json", default="")
+    ap.add_argument("--stages", action="store_true",
+                    help="time the control step's parts instead (TrackerCore.on_odometry taken apart: input checks, "
+                         "reference window, jitted step, result handling), at each gap")
     args = ap.parse_args()
 
     import jax
@@ -64,6 +119,12 @@ def main():
     np.asarray(trivial(a20))
     res = {"system": args.system, "controller": controller.name, "steps": args.steps,
            "load_average_start": list(__import__("os").getloadavg()), "gaps": []}
+    if args.stages:
+        res["stages"] = [_stages(system, traj, data, rotors, wrench, gap, args.steps) for gap in args.gaps]
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(res, fh, indent=1)
+        return
     for gap in args.gaps:
         core = TrackerCore(system, controller)
         core.set_reference(traj)
