@@ -37,13 +37,14 @@ def _stats(ms):
 STAGES = ("parse", "checks", "input", "mode", "window", "jit_step", "to_host", "result", "serialise")
 
 
-def _stages(system, traj, data, rotors, wrench, gap, steps):
+def _stages(system, controller, traj, data, rotors, wrench, gap, steps):
     """The parts of the odometry callback, each timed (ms p50 / p99) after `gap`: what TrackerCore.on_odometry does
     while tracking, step by step, through its internals (a diagnosis, not the code path itself)."""
     from eqtrack_ros.tracker.core import TrackerCore
+    from eqtrack_ros.tracker.inputs import Command
     from eqtrack_ros.tracker.wire import parse_odometry
 
-    core = TrackerCore(system, core_controller(system))
+    core = TrackerCore(system, controller)
     core.set_reference(traj)
     t = {k: [] for k in STAGES}
     pc, m = time.perf_counter, system.action_dim
@@ -67,9 +68,11 @@ def _stages(system, traj, data, rotors, wrench, gap, steps):
         t7 = pc()
         u = np.clip(out[:m], core.lower, core.upper)
         _ = out[m + 6] > 0.5 and np.isfinite(out).all()
+        cmd = Command(odom.stamp, u, out[m:m + 3], out[m + 3:m + 6], "tracking", odom.stamp_ns)
         t8 = pc()
-        if rotors is not None:
-            rotors.serialize(u)
+        if rotors is not None:  # both command messages, as TrackerNode.publish builds them
+            rotors.serialize(cmd.u)
+        wrench.serialize(cmd)
         t9 = pc()
         for key, a, b in zip(STAGES, (t0, t1, t2, t3, t4, t5, t6, t7, t8), (t1, t2, t3, t4, t5, t6, t7, t8, t9)):
             t[key].append((b - a) * 1e3)
@@ -77,12 +80,6 @@ def _stages(system, traj, data, rotors, wrench, gap, steps):
     print(f"gap {gap:+.3f} s: " + "  ".join(f"{key} {row[key]['p50']:.3f}/{row[key]['p99']:.3f}" for key in STAGES)
           + f"  sum of p50 {sum(row[key]['p50'] for key in STAGES):.3f} (ms p50/p99)", flush=True)
     return row
-
-
-def core_controller(system):
-    from eqtrack_ros.tracker.core import make_tracker_controller
-
-    return make_tracker_controller(system.name, "policy")[1]
 
 
 def main():
@@ -120,7 +117,7 @@ def main():
     res = {"system": args.system, "controller": controller.name, "steps": args.steps,
            "load_average_start": list(__import__("os").getloadavg()), "gaps": []}
     if args.stages:
-        res["stages"] = [_stages(system, traj, data, rotors, wrench, gap, args.steps) for gap in args.gaps]
+        res["stages"] = [_stages(system, controller, traj, data, rotors, wrench, gap, args.steps) for gap in args.gaps]
         if args.json:
             with open(args.json, "w") as fh:
                 json.dump(res, fh, indent=1)

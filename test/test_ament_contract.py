@@ -184,7 +184,8 @@ def test_installed_tracker_flies_closed_loop(colcon_ws, tmp_path):
     assert summary['steps'] == 100 and summary['lockstep_timeouts'] == 0
     assert summary['messages']['/cmd_wrench'] >= 100
     # the discovery profile (process.flight_discovery_env) is the installed package's own file, and Fast DDS read it
-    if not (env.get('FASTRTPS_DEFAULT_PROFILES_FILE') or env.get('FASTDDS_DEFAULT_PROFILES_FILE')):
+    from eqtrack_ros.ros.process import dds_profile
+    if dds_profile(env) is None:
         assert summary['dds_profile'].startswith(str(colcon_ws / 'install')), summary['dds_profile']
         assert Path(summary['dds_profile']).is_file()
     assert not any('XMLPARSER' in f.read_text() for f in (tmp_path / 'bag.logs').glob('*.log'))

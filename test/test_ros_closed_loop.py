@@ -73,10 +73,9 @@ def test_flight_tracks_within_measured_bound(flights, system):
     from eqtrack_ros.ros.process import process_settings
 
     assert s["process_settings"] == process_settings()  # what the nodes inherited (defaults: lean, 1 ns)
-    from eqtrack_ros.ros.process import FLIGHT_DISCOVERY_PROFILE
+    from eqtrack_ros.ros.process import FLIGHT_DISCOVERY_PROFILE, dds_profile
 
-    own = os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE") or os.environ.get("FASTDDS_DEFAULT_PROFILES_FILE")
-    assert s["dds_profile"] == (own or FLIGHT_DISCOVERY_PROFILE)  # flight_discovery_env
+    assert s["dds_profile"] == (dds_profile(os.environ) or FLIGHT_DISCOVERY_PROFILE)  # flight_discovery_env
 
 
 @pytest.mark.parametrize("system", SYSTEMS)

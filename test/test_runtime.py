@@ -439,10 +439,10 @@ def test_closed_loop_flights_announce_participants_often_unless_a_dds_profile_is
     lease = root.find("d:participant/d:rtps/d:builtin/d:discovery_config/d:leaseAnnouncement", ns)
     assert root.find("d:participant", ns).get("is_default_profile") == "true"
     assert (int(lease.find("d:sec", ns).text), int(lease.find("d:nanosec", ns).text)) == (0, 250_000_000)
-    # Fast DDS parses it (a malformed or unknown element is an XMLPARSER error on stderr, and the node still starts)
+    # Fast DDS parses it (a malformed or unknown element is an XMLPARSER error on stderr, and the node still starts);
+    # ros_env() gives the child this profile (flight_discovery_env), unless the caller's environment names its own
     code = "import rclpy; rclpy.init(); n = rclpy.create_node('profile_check'); n.destroy_node(); rclpy.shutdown()"
-    run = subprocess.run([sys.executable, "-c", code], env=flight_discovery_env(ros_env()), capture_output=True,
-                         text=True, timeout=120)
+    run = subprocess.run([sys.executable, "-c", code], env=ros_env(), capture_output=True, text=True, timeout=120)
     assert run.returncode == 0 and "XMLPARSER" not in run.stdout + run.stderr, run.stdout + run.stderr
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..bags.flight import read_flight
 from ..outputs import check_output_dir, check_output_file
-from .process import enable_compile_cache, flight_discovery_env, process_settings
+from .process import dds_profile, enable_compile_cache, flight_discovery_env, process_settings
 from ..evaluation.plot import plot_bags
 from .process import die_with_parent
 from ..bags.recovery import recover_mcap
@@ -354,8 +354,7 @@ def fly(args) -> dict:
     summary.update({"warnings": warnings,
                     "controller": args.controller if args.controller != "policy" else _policy_name(logdir),
                     "process_wall_s": wall, "lockstep": args.lockstep,
-                    "dds_profile": next((child_env[v] for v in ("FASTRTPS_DEFAULT_PROFILES_FILE",
-                                                                "FASTDDS_DEFAULT_PROFILES_FILE") if child_env.get(v)), None),
+                    "dds_profile": dds_profile(child_env),
                     "executables": {name: cmd[0] if len(cmd) < 3 or cmd[1] != "-m" else cmd[2]
                                     for name, cmd in cmds.items()}})
     # lazy: imports jax (start-up time of this module)

@@ -118,12 +118,17 @@ FLIGHT_DISCOVERY_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__
 _PROFILE_VARIABLES = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
+def dds_profile(env: dict) -> str | None:
+    """The Fast DDS profile file `env` names (FASTRTPS_/FASTDDS_DEFAULT_PROFILES_FILE), or None."""
+    return next((env[name] for name in _PROFILE_VARIABLES if env.get(name)), None)
+
+
 def flight_discovery_env(env: dict) -> dict:
     """`env` with Fast DDS's default profile set to FLIGHT_DISCOVERY_PROFILE (a participant announced every 0.25 s
     instead of 3 s), for the processes closed_loop starts together; unchanged when `env` names a Fast DDS profile
     file of its own or another RMW. Without it a flight's recorder, up seconds before the nodes that import jax,
     was unknown to them until its next announcement: each flight waited 1.8-2.0 s (docs/startup.md)."""
-    if any(env.get(name) for name in _PROFILE_VARIABLES):
+    if dds_profile(env) is not None:
         return dict(env)
     if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") not in ("", "rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp"):
         return dict(env)
