@@ -139,11 +139,8 @@ def bench_nodes(system, repeat, work, cache):
             for i in range(repeat):
                 if name == "recorder":
                     bag = work / f"rec-{time.monotonic_ns()}"
-                    from eqtrack_ros.systems import takes_actuator_commands
-
                     cmd = [sys.executable, "-m", "eqtrack_ros.ros.recorder", str(bag), "--system", system,
-                           "--start-after", "reference", "--actuator-commands",
-                           "yes" if takes_actuator_commands(system) else "no"]  # as closed_loop starts it
+                           "--start-after", "reference"]  # as closed_loop starts it
                 la = load()
                 wall, cpu = until_line(cmd, pattern, env)
                 runs.append({"wall_s": wall, "cpu_s": round(cpu, 3), "load1": la})

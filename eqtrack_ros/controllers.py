@@ -39,7 +39,7 @@ from typing import Any, Callable
 
 import jax.numpy as jnp
 
-from . import lie
+from . import lie, registry
 from .systems import System
 from .systems.rigid_body import E3
 from .config import ConfigError
@@ -224,13 +224,15 @@ _REGISTRY = {
     "astrobee": {"geometric": astrobee_geometric},
     "quadrotor": {"geometric": quadrotor_geometric, "geometric_realistic": quadrotor_geometric_realistic},
 }
+# the same names in registry.py (jax-free, for start-up checks): the two must agree
+registry.check_implemented("analytic controllers", {s: tuple(c) for s, c in _REGISTRY.items() if c},
+                           registry.CONTROLLERS)
 
 
 def controller_names(system: System | str) -> list[str]:
     """Analytic controllers available for a system; the first is the system's analytic controller (Table I, the
     default of `eqtrack robustness`), the others re-tuned versions of it (for model-mismatch plants)."""
-    name = system if isinstance(system, str) else system.name
-    return list(_REGISTRY.get(name, {}))
+    return registry.controller_names(system if isinstance(system, str) else system.name)
 
 
 def make_controller(system: System, name: str | None = None, gains: Gains | None = None) -> Controller:

@@ -8,6 +8,7 @@ namespace, except /clock.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from .registry import takes_actuator_commands
 
 
 @dataclass(frozen=True)
@@ -64,16 +65,11 @@ ODOM, REFERENCE, WRENCH, ROTORS, DIAGNOSTICS, CLOCK, PLANNED_PATH, DESIRED_POSE 
 LATCHED_TOPICS = {n for n, t in TOPICS.items() if t.qos.latched}
 
 
-def default_topics(system_name: str, actuator_commands: bool | None = None) -> list[tuple[str, str]]:
+def default_topics(system_name: str) -> list[tuple[str, str]]:
     """The flight topics of one vehicle (relative names) for `system_name`: with its actuator commands
-    (cmd_rotor_thrusts) when the system takes actuator values rather than a wrench. `actuator_commands` given
-    (the recorder's --actuator-commands) says so without asking the robot models, which import jax."""
-    if actuator_commands is None:
-        # lazy: imports jax (start-up time of this module)
-        from .systems import takes_actuator_commands
-
-        actuator_commands = takes_actuator_commands(system_name)
+    (cmd_rotor_thrusts) when the system takes actuator values rather than a wrench (registry.py: names only,
+    no jax, so the recorder never imports it)."""
     topics = [ODOM, REFERENCE, WRENCH, DIAGNOSTICS, CLOCK]
-    if actuator_commands:
+    if takes_actuator_commands(system_name):
         topics.insert(3, ROTORS)
     return topics

@@ -56,6 +56,9 @@ def pytest_configure(config):
     # module runs the same way whatever the order. `make test-fast` names a cache of its own
     # (JAX_COMPILATION_CACHE_DIR), which wins.
     if not os.environ.get("JAX_COMPILATION_CACHE_DIR"):
+        import jax  # noqa: F401  (imported first: the cache is set in jax.config, for this process only; before
+        # jax is imported enable_compile_cache sets environment variables, which every subprocess would inherit)
+
         from eqtrack_ros.ros.process import enable_compile_cache
 
         enable_compile_cache()

@@ -149,7 +149,13 @@ def test_simulator_follows_capabilities(pair, monkeypatch):
         for u in np.random.default_rng(0).uniform(renamed.u_lower, renamed.u_upper, (5, renamed.action_dim)):
             want = np.concatenate([np.asarray(a) for a in renamed.wrench(u.astype(np.float32))])
             np.testing.assert_allclose(wrench_of(u), want, rtol=1e-5, atol=1e-6)
-    # a registered new system gets its actuator topic in every bag
+    # a registered new system (docs/extending.md: in SYSTEMS and, by name, in registry.py) gets its actuator
+    # topic in every bag
+    from eqtrack_ros import registry
+
     monkeypatch.setitem(SYSTEMS, renamed.name, (type(renamed), type(renamed.profile)))
+    monkeypatch.setitem(registry.ACTUATOR_COMMANDS, renamed.name, not renamed.wrench_input)
+    registry.check_implemented("systems", {n: not c.wrench_input for n, (c, _) in SYSTEMS.items()},
+                               registry.ACTUATOR_COMMANDS)
     assert (ROTORS in default_topics(renamed.name)) == (not renamed.wrench_input)
     assert default_topics(renamed.name) == default_topics(original.name)

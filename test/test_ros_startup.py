@@ -137,6 +137,36 @@ def test_bad_configuration_exits_nonzero_with_message(policies):
     _report(failures, watchdog)
 
 
+# one case per node that needs no robot model to refuse: refused without importing jax (registry.py, run_nodes'
+# jax settings through the environment), about 0.3 s of CPU instead of 1.5
+NO_JAX_CASES = {
+    "tracker": (["system:=blimp"], "unknown system 'blimp'"),
+    "tracker@controller": (["system:=quadrotor", "controller:=lqr"], "unknown controller 'lqr'"),
+    "sim": (["system:=particle", "frame:=h"], "parameter 'frame' must be one of"),
+    "reference": (["system:=particle", "sample_rate:=-5.0"], "parameter 'sample_rate' must be finite and >= 0"),
+}
+
+
+def test_nodes_refuse_a_bad_value_without_importing_jax():
+    env = ros_env(PYTHONPROFILEIMPORTTIME="1")  # python -X importtime: every import, on stderr
+    procs = {name: subprocess.Popen([str(BIN / name.split("@")[0]), "--ros-args",
+                                     *[a for p in params for a in ("-p", p)]], env=env, text=True,
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+             for name, (params, _) in NO_JAX_CASES.items()}
+    failures = []
+    for name, proc in procs.items():
+        _, err = proc.communicate(timeout=120)
+        imports = [line for line in err.splitlines() if line.startswith("import time:")]
+        rest = "\n".join(line for line in err.splitlines() if not line.startswith("import time:"))
+        assert len(imports) > 100, err[-2000:]  # the import log is there: the check below can fail
+        if proc.returncode != 2 or NO_JAX_CASES[name][1] not in rest:
+            failures.append(f"{name}: rc={proc.returncode} stderr={rest[-600:]!r}")
+        jax = [line for line in imports if re.search(r"\|\s+(jax|jaxlib)$", line)]
+        if jax:
+            failures.append(f"{name}: imported jax before refusing its configuration: {jax}")
+    assert not failures, "\n".join(failures)
+
+
 # Bad sim parameters: checked in SimNode.__init__ (check_parameters), before anything is simulated. Every rule
 # is covered in-process (cheap); one real `sim` process per kind of error shows the `sim: error:` / exit 2 path.
 SIM_BAD_VALUES = {
@@ -223,9 +253,10 @@ def test_bad_sim_parameters_exit_2_with_message():
 # the reference publisher: out-of-range values are errors, not silently the defaults
 REFERENCE_CASES = {
     "no_system": ([], "parameter 'system' is required"),
-    "duration": (["system:=particle", "duration:=-5.0"], "duration must be finite and >= 0 (0 = the default), got -5.0"),
+    "duration": (["system:=particle", "duration:=-5.0"],
+                 "parameter 'duration' must be finite and >= 0 (0 = the default), got -5.0"),
     "sample_rate": (["system:=particle", "sample_rate:=-5.0"],
-                    "sample_rate must be finite and >= 0 (0 = the default), got -5.0"),
+                    "parameter 'sample_rate' must be finite and >= 0 (0 = the default), got -5.0"),
     "start_delay": (["system:=particle", "start_delay:=.nan"], "parameter 'start_delay' must be finite and >= 0"),
     "start_time": (["system:=particle", "start_time:=.inf"], "parameter 'start_time' must be finite"),
 }

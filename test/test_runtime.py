@@ -4,6 +4,7 @@ test_bags.py; metrics: test_metrics.py).
 No ROS graph here: these run in-process in a few seconds. The ROS-graph tests are test_ros_*.py.
 """
 
+import os
 import logging
 
 import jax
@@ -416,6 +417,48 @@ def test_node_executables_dispatch_jax_synchronously():
             "assert jax.config.values['jax_cpu_enable_async_dispatch']; synchronous_dispatch(); "
             "assert not jax.config.values['jax_cpu_enable_async_dispatch']")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_node_jax_settings_wait_for_the_first_jax_import(tmp_path):
+    """run_nodes' jax settings (node_jax_settings) import nothing themselves and are applied the moment jax is
+    first imported, by whatever imports it: jax then runs with the compile cache and synchronous dispatch; its
+    module keeps its own loader; a find_spec before the import does not use the hook up."""
+    import subprocess
+    import sys
+
+    code = ("import importlib.util, sys; from eqtrack_ros.ros.process import node_jax_settings; "
+            "node_jax_settings(); node_jax_settings(); "
+            "assert 'jax' not in sys.modules, 'node_jax_settings imported jax'; "
+            "assert importlib.util.find_spec('jax') is not None and 'jax' not in sys.modules; "
+            "import jax.numpy; v = jax.config.values; "
+            "assert v['jax_cpu_enable_async_dispatch'] is False, v['jax_cpu_enable_async_dispatch']; "
+            f"assert v['jax_compilation_cache_dir'] == {str(tmp_path / 'cache')!r}, v['jax_compilation_cache_dir']; "
+            "assert v['jax_persistent_cache_min_compile_time_secs'] == 0.0; "
+            "assert type(jax.__loader__).__name__ == 'SourceFileLoader', jax.__loader__; "
+            "assert not any(type(f).__name__ == '_AfterImport' for f in sys.meta_path); "
+            "assert float(jax.numpy.ones(2).sum()) == 2.0")
+    env = dict(os.environ) | {"EQTRACK_JAX_CACHE": str(tmp_path / "cache")}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "RuntimeWarning" not in proc.stderr, proc.stderr  # synchronous_dispatch found no backend running
+
+
+def test_registry_names_what_is_implemented():
+    """registry.py (names only, jax-free) and the implementations it names agree, and a mismatch is refused."""
+    from eqtrack_ros import controllers, registry, systems
+
+    assert registry.system_names() == list(systems.SYSTEMS)
+    for name, (cls, _) in systems.SYSTEMS.items():
+        assert registry.takes_actuator_commands(name) is (not cls.wrench_input)
+        assert registry.controller_names(name) == list(controllers._REGISTRY.get(name, {}))
+    assert registry.controller_names("blimp") == [] and registry.takes_actuator_commands("blimp") is False
+    with pytest.raises(RuntimeError, match="register a new one in both places"):
+        registry.check_implemented("systems", {**registry.ACTUATOR_COMMANDS, "blimp": False},
+                                   registry.ACTUATOR_COMMANDS)
+    with pytest.raises(RuntimeError):  # a robot's wrench_input that contradicts the registry
+        registry.check_implemented("systems", {**registry.ACTUATOR_COMMANDS, "quadrotor": False},
+                                   registry.ACTUATOR_COMMANDS)
 
 
 def test_closed_loop_flights_announce_participants_often_unless_a_dds_profile_is_set():

@@ -87,8 +87,8 @@ def recorder(*a, **k):
     node.create_timer(0.1, lambda: os.kill(os.getpid(), signal.SIGINT))
     return node
 r.Recorder = recorder
-rc = r.record_main(["recorder", {str(tmp_path / 'bag')!r}, "--system", "quadrotor", "--start-after", "reference",
-                   "--actuator-commands", "yes"])  # as closed_loop starts it
+rc = r.record_main(["recorder", {str(tmp_path / 'bag')!r}, "--system", "quadrotor", "--start-after", "reference"])
+# as closed_loop starts it
 print("JAX_AT_EXIT", "jax" in sys.modules, flush=True)
 sys.exit(rc)
 """

@@ -133,8 +133,7 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", s
     if not flight.system_name:
         raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
                        f"{sorted(hardware) or 'none'}); pass --system")
-    # lazy: imports jax (start-up time of this module)
-    from ..systems import takes_actuator_commands
+    from ..registry import takes_actuator_commands  # names only: no jax
 
     if takes_actuator_commands(flight.system_name) and not flight.rotors:
         raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' ({flight.system_name} actuator commands) "

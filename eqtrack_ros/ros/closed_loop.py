@@ -189,8 +189,7 @@ def check_args(args):
     def finite(*values):
         return all(math.isfinite(v) for v in values)
 
-    # lazy: imports jax (start-up time of this module)
-    from ..systems import system_names
+    from ..registry import system_names  # names only: no jax
 
     if args.system not in system_names():
         raise ValueError(f"--system: unknown system {args.system!r}; known systems: {', '.join(system_names())}")
@@ -280,14 +279,10 @@ def fly(args) -> dict:
     def extra(items):
         return [a for item in items for a in ("-p", item)]
 
-    # lazy: imports jax (the robot models); closed_loop itself never needs it otherwise
-    from ..systems import takes_actuator_commands
-
-    actuators = "yes" if takes_actuator_commands(args.system) else "no"  # told: the recorder never imports jax
     cmds = {
         # the recorder subscribes to odom (which the sim waits for) only once it holds the reference
         "recorder": [sys.executable, "-m", "eqtrack_ros.ros.recorder", str(bag), "--system", args.system,
-                     "--start-after", "reference", "--actuator-commands", actuators, "--ros-args", *_params(sim_time)],
+                     "--start-after", "reference", "--ros-args", *_params(sim_time)],
         "reference": _command("reference", exe_dir) + ["--ros-args", *_params(ref_p)],
         "tracker": _command("tracker", exe_dir) + ["--ros-args", *_params(trk_p), *extra(args.tracker_param)],
         "sim": _command("sim", exe_dir) + ["--ros-args", *_params(sim_p), *extra(args.sim_param)],

@@ -16,6 +16,8 @@ from typing import Any, NamedTuple
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import ParameterType as T
 
+from ..registry import controller_names, system_names  # names only: no jax
+
 KINDS = ("string", "double", "integer", "bool", "double[]")
 _TYPE_WORDS = {"string": "a string", "double": "a double (write 1.0, not 1)", "integer": "an integer",
                "bool": "a bool (true or false)",
@@ -38,10 +40,6 @@ class Param(NamedTuple):
 
 def registry_words() -> dict:
     """The values of `{systems}` and `{controllers}` in descriptions, from the system and controller registries."""
-    # lazy: imports jax (start-up time of this module)
-    from ..controllers import controller_names
-    # lazy: imports jax (start-up time of this module)
-    from ..systems import system_names
 
     names = system_names()
     baselines = "; ".join(f"{s}: {', '.join(controller_names(s))}" for s in names if controller_names(s))
@@ -127,9 +125,6 @@ def declare(node, table, argv=None) -> dict:
 
 def require_system(value: str) -> str:
     """The `system` parameter, checked against the registry: StartupError naming the registered robots."""
-    # lazy: imports jax (start-up time of this module)
-    from ..systems import system_names
-
     if not value:
         raise StartupError(f"parameter 'system' is required ({', '.join(system_names())})")
     if value not in system_names():

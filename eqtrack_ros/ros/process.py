@@ -1,8 +1,10 @@
 """ROS process plumbing: run_nodes, executors, the compile cache, timer slack, start-up errors (rclpy imported lazily)."""
 
 import contextlib
-import os
 import ctypes
+import importlib.abc
+import importlib.util
+import os
 import faulthandler
 import signal
 import sys
@@ -52,6 +54,60 @@ def synchronous_dispatch():
     except Exception:  # a jax without this option: dispatch stays as it is
         return False
     return True
+
+
+class _AfterImport(importlib.abc.MetaPathFinder):
+    """An import hook: runs `then()` right after the process's first `import <name>` has executed the package's
+    __init__ (whoever imports it, wherever), then leaves sys.meta_path; the module keeps its own loader."""
+
+    def __init__(self, name: str, then):
+        self.name, self.then, self._finding = name, then, False
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != self.name or self._finding:
+            return None
+        self._finding = True  # the real finders, not this one, find the real spec
+        try:
+            spec = importlib.util.find_spec(fullname)
+        finally:
+            self._finding = False
+        if spec is not None and spec.loader is not None:
+            spec.loader = _LoaderThen(spec.loader, self)
+        return spec
+
+
+class _LoaderThen(importlib.abc.Loader):
+    def __init__(self, loader, hook: _AfterImport):
+        self.loader, self.hook = loader, hook
+
+    def create_module(self, spec):
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module):
+        module.__spec__.loader = module.__loader__ = self.loader
+        self.loader.exec_module(module)
+        if self.hook in sys.meta_path:
+            sys.meta_path.remove(self.hook)
+        self.hook.then()
+
+
+def node_jax_settings() -> None:
+    """The jax settings of a node that computes with jax (run_nodes: enable_compile_cache, synchronous_dispatch),
+    applied the moment jax is first imported rather than now (now if it already is).
+
+    Importing jax costs about 1 s of CPU (more on a loaded machine): a node refusing its configuration (an unknown
+    system, a value out of range) exits without it, in a fraction of a second, and a node that starts imports jax
+    when it builds its robot model, as before. Both settings must be made before jax starts its CPU backend, which
+    importing jax does not do (test_ros_executor checks that no node module makes a jax array at import).
+    """
+    def apply():
+        enable_compile_cache()
+        synchronous_dispatch()
+
+    if "jax" in sys.modules:
+        apply()
+    elif not any(isinstance(f, _AfterImport) and f.name == "jax" for f in sys.meta_path):
+        sys.meta_path.insert(0, _AfterImport("jax", apply))
 
 
 def low_timer_slack():
@@ -172,7 +228,7 @@ def ros_arguments_error(exc) -> str:
 
 def parameters_help(prog: str, parameters) -> str:
     """`prog --help`: usage and the node's parameter table (params.help_text)."""
-    # lazy: params reads the system registry (jax) only when --help is asked for
+    # lazy: params imports rcl_interfaces, which only --help needs here
     from .params import help_text
 
     return help_text(prog, parameters)
@@ -286,8 +342,9 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     `--ros-args` prints parameters_help and exits 0 without starting ROS. A bad $EQTRACK_EXECUTOR or
     $EQTRACK_TIMER_SLACK_NS exits with code 2 before ROS starts, and so do ROS arguments rcl cannot parse
     (a missing or malformed --params-file, a -p rule without :=). With `uses_jax` (default) the persistent
-    compile cache and synchronous dispatch are set up first; a node that computes nothing with jax (the
-    recorder) passes False and never imports it (importing jax alone costs about 1 s of CPU; docs/startup.md).
+    compile cache and synchronous dispatch are set up the moment the node first imports jax (node_jax_settings:
+    a configuration refused before that exits without importing it); a node that computes nothing with jax
+    (the recorder) passes False and never imports it (importing jax alone costs about 1 s of CPU; docs/startup.md).
     """
     # lazy: rclpy only once a node starts (ROS-free callers, --help)
     import rclpy
@@ -305,9 +362,8 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     except ValueError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    if uses_jax:
-        enable_compile_cache()
-        synchronous_dispatch()
+    if uses_jax:  # applied when jax is first imported: a configuration refused before that never imports it
+        node_jax_settings()
     try:
         rclpy.init(args=args)
     except Exception as exc:  # rclpy's RCLError: a params file that cannot be read, a malformed -p rule

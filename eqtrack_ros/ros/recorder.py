@@ -109,13 +109,10 @@ def record_main(argv=None):
     parser.add_argument("--system", required=True)
     parser.add_argument("--start-after", default="", metavar="TOPIC",
                         help="subscribe to the other topics only once TOPIC (e.g. reference) has a message")
-    parser.add_argument("--actuator-commands", choices=("auto", "yes", "no"), default="auto",
-                        help="record cmd_rotor_thrusts (default auto: if --system takes actuator commands, which "
-                             "imports the robot models and so jax; closed_loop says yes/no: no jax in the recorder)")
     args = parser.parse_args(args_ros)
 
-    actuators = None if args.actuator_commands == "auto" else args.actuator_commands == "yes"
-    return run_nodes("recorder", lambda: Recorder(args.bag, default_topics(args.system, actuators),
+    # the topics of --system (with cmd_rotor_thrusts if it takes actuator commands): registry.py, no jax
+    return run_nodes("recorder", lambda: Recorder(args.bag, default_topics(args.system),
                                                   start_after=args.start_after),
                      sys.argv if argv is None else argv, finish=lambda nodes: nodes[0].close(),
                      uses_jax=False)  # it only copies serialized messages: no jax (docs/startup.md)

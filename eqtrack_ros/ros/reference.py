@@ -26,16 +26,19 @@ class ReferenceNode(Registered, Node):
     def __init__(self, **kwargs):
         super().__init__("reference", **kwargs)
         p = params.declare(self, PARAMETERS)  # StartupError for a wrongly-typed value, as the other nodes
-        # lazy: imports jax (start-up time of this module)
-        from ..references.planned import planned_trajectory
-        from ..systems import make_system
-
+        # every check that needs no robot model first: a bad value is refused without importing jax
         params.require_system(p["system"])
-        # duration and sample_rate: planned_trajectory checks them (ValueError naming them)
         if not (math.isfinite(p["start_delay"]) and p["start_delay"] >= 0):
             raise StartupError(f"parameter 'start_delay' must be finite and >= 0, got {p['start_delay']}")
         if not math.isfinite(p["start_time"]):
             raise StartupError(f"parameter 'start_time' must be finite, got {p['start_time']}")
+        for name in ("duration", "sample_rate"):  # planned_trajectory checks them too, for its other callers
+            if not (math.isfinite(p[name]) and p[name] >= 0):
+                raise StartupError(f"parameter '{name}' must be finite and >= 0 (0 = the default), got {p[name]}")
+        # lazy: imports jax (start-up time of this module)
+        from ..references.planned import planned_trajectory
+        from ..systems import make_system
+
         system = make_system(p["system"])
         start = p["start_time"]
         if start < 0:

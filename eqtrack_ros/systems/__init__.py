@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from .. import config
+from .. import config, registry
 from .astrobee import Astrobee, AstrobeeProfile
 from .base import PROFILE_DIR, System, check_profile_shapes, load_profile
 from .particle import Particle, ParticleProfile, PointMassState
@@ -20,13 +20,11 @@ SYSTEMS: dict[str, tuple[type[System], type]] = {
 }
 
 
-def system_names() -> list[str]:
-    return list(SYSTEMS)
-
-
-def takes_actuator_commands(name: str) -> bool:
-    """Whether a known system's commands are actuator values (cmd_rotor_thrusts), not a body wrench."""
-    return name in SYSTEMS and not SYSTEMS[name][0].wrench_input
+# the names, and which robots take actuator commands, are also in registry.py (jax-free, for start-up checks)
+registry.check_implemented("systems", {name: not cls.wrench_input for name, (cls, _) in SYSTEMS.items()},
+                           registry.ACTUATOR_COMMANDS)
+system_names = registry.system_names
+takes_actuator_commands = registry.takes_actuator_commands
 
 
 def make_system(name: str, profile_path: str | Path | None = None) -> System:

@@ -26,8 +26,7 @@ import dataclasses
 import numpy as np
 
 from .. import config
-
-FRAMES = ("", "plus", "x")  # the tracker's and the sim's `frame` parameter ("" = the profile's own layout)
+from ..registry import FRAMES  # the tracker's and the sim's `frame` parameter ("" = the profile's own layout)
 
 
 @dataclass(frozen=True)

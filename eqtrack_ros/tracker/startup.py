@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import ConfigError
+from ..registry import FRAMES, controller_names  # names only: no jax
 from ..ros.params import StartupError  # the one start-up error type (a ValueError): the node prints it, exits 2
 from ..ros.params import require_system
 from ..ros.params import _TYPE_WORDS
@@ -106,12 +107,13 @@ def check_values(p: dict) -> None:
     period = p["diagnostics_period"]
     if not (math.isfinite(period) and period > 0):
         raise StartupError(f"parameter 'diagnostics_period' must be a finite number of seconds > 0, got {period}")
-    # lazy: imports jax (start-up time of this module)
-    from ..systems.mounting import FRAMES
-
     if p["frame"] not in FRAMES:
         raise StartupError(f"parameter 'frame' must be one of {list(FRAMES)} ('' = the profile's own rotor layout, "
                            f"'x' = an X-frame quadrotor), got {p['frame']!r}")
+    baselines = controller_names(p["system"])
+    if p["controller"] != "policy" and p["controller"] not in baselines:
+        raise StartupError(f"parameter 'controller': unknown controller {p['controller']!r} for system "
+                           f"'{p['system']}'; known: policy (learned), {', '.join(baselines) or 'no analytic one'}")
     if p["controller"] != "policy":
         given = [name for name in ("variant", "policy") if p[name]]
         if given:

@@ -45,6 +45,7 @@ from eqtrack_ros.bags import messages
 from eqtrack_ros.outputs import check_output_file
 from eqtrack_ros.ros import convert
 from eqtrack_ros.ros.process import Registered, qos_profile, run_nodes
+from eqtrack_ros.registry import FRAMES  # names only: no jax
 
 PARAMETERS = params.SIM  # eqtrack_ros/ros/params.py
 QUATERNION_TOLERANCE = 0.05  # the reference's first orientation: | |q| - 1 | at most this (the tracker's default)
@@ -61,9 +62,6 @@ def check_parameters(p: dict):
 
     finite = lambda values: all(math.isfinite(v) for v in values)  # noqa: E731
     params.require_system(p["system"])
-    # lazy: imports jax (start-up time of this module)
-    from eqtrack_ros.systems.mounting import FRAMES
-
     if p["frame"] not in FRAMES:
         fail("frame", f"must be one of {list(FRAMES)} ('' = the profile's own rotor layout, 'x' = an X-frame quadrotor)")
     if len(p["initial_position"]) not in (1, 3):
