@@ -5,7 +5,8 @@ of u_d+, report the largest residual of
   invariance   |p(Φ_g s) - p(s)|
   reward       |R(Φ_g s, Ψ_g u) - R(s, u)|
   transition   |p(τ(Φ_g s, Ψ_g u)) - p(τ(s, u))|
-  lift         |h(s, lift(s, a)) - a|
+  lift         |h(s, lift(s, a)) - a| and |lift(Φ_g s, a) - Ψ_g lift(s, a)|: the lift inverts h and is equivariant
+               (a lift that reads the state, u_d + π̃ or an analytic controller's c(s) + π̃, must transform with it)
   termination  |T(Φ_g s) - T(s)| and |T(τ(Φ_g s, Ψ_g u)) - T(τ(s, u))| (T = the system's termination, 0/1)
   distribution (robust variants, robust.py; 0 otherwise) the per-episode draws are G-invariant: Φ_g leaves the
                plant parameters theta unchanged, and the world-disturbance law W ~ N(μ, A A^T) is mapped to
@@ -191,7 +192,9 @@ def _one_sample(system: System, variant: Variant, key):
     distribution = _distribution(system, variant, s, g, gs) if variant.robust else jnp.float32(0.0)
     transition = _rel(variant.observe(system, next_gs), variant.observe(system, next_s))
     a = jax.random.uniform(ka, (system.action_dim,), minval=-0.5, maxval=0.5)
-    lift = _rel(variant.action_map(system, s, variant.lift(system, s, a)), a)
+    lifted = variant.lift(system, s, a)
+    lift = jnp.maximum(_rel(variant.action_map(system, s, lifted), a),
+                       _rel(variant.lift(system, gs, a), variant.group.act_action(system, g, lifted)))
 
     def term(z):
         return system.terminated(z.x, z.x_d).astype(jnp.float32)

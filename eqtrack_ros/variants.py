@@ -189,6 +189,28 @@ def action_map_subtract_reference(system, s, u):
     return (u - s.u_d) / system.action_scale
 
 
+def analytic_command(system, s):
+    """c(s): `system`'s analytic controller (controllers.py, the first registered, default gains), clipped."""
+    # lazy: controllers imports the systems package, which imports this module's dependencies
+    from .controllers import make_controller
+
+    return make_controller(system).command(s)
+
+
+def lift_add_analytic(system, s, a):
+    """Residual lift: u = c(s) + scale * a, c the system's analytic controller (analytic_command): the policy
+    learns a correction to a tuned controller (residual RL). c is G-equivariant wherever the analytic controller
+    is (the geometric controllers see only relative pose and body twist errors; body wrenches and rotor thrusts
+    are not acted on), so h stays invariant and the quotient MDP is the same one (verify-symmetry checks it). The
+    controller's gains are part of the lift: a policy trained with them flies with them."""
+    return analytic_command(system, s) + system.action_scale * a
+
+
+def action_map_subtract_analytic(system, s, u):
+    """h(s, u) = u - c(s) (in normalised units)."""
+    return (u - analytic_command(system, s)) / system.action_scale
+
+
 # --- observations ---------------------------------------------------------------------------
 
 
@@ -359,7 +381,8 @@ def _shipped_memory_layout(system_name: str) -> tuple[tuple[str, int], ...]:
     return memory_layout(make_system(system_name))  # the shipped profile (loaded once, cached)
 
 
-def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False) -> Variant:
+def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False,
+                   residual: bool = False) -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
     The registered layout's memory fields are the shipped profile's (robust.memory_layout); `for_system` gives a
     user profile's (another memory.action_history, no previous_action).
@@ -367,11 +390,16 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, feedfor
     feedforward=True: the lift u = π̃(p(s)) + u_d (h(s, u) = u - u_d, normalised), so the reference's feedforward is
     exact and the policy learns the feedback only. It is a state-dependent reparametrisation of the actions, not a
     group: u_d is unchanged by every group here (body wrenches, rotor thrusts, and TR^3's forces are not acted on),
-    so h is invariant and the quotient MDP is the same one (verify-symmetry checks it)."""
+    so h is invariant and the quotient MDP is the same one (verify-symmetry checks it).
+    residual=True: the lift u = c(s) + π̃(p(s)), c the system's analytic controller (lift_add_analytic)."""
     extra = _shipped_memory_layout(base.system)
-    lift, action_map = (lift_add_reference, action_map_subtract_reference) if feedforward else (base.lift,
-                                                                                               base.action_map)
-    described = "; lift u = π̃ + u_d" if feedforward else ""
+    if feedforward and residual:
+        raise ValueError("a robust variant has one lift: feedforward or residual, not both")
+    lift, action_map, described = base.lift, base.action_map, ""
+    if feedforward:
+        lift, action_map, described = lift_add_reference, action_map_subtract_reference, "; lift u = π̃ + u_d"
+    if residual:
+        lift, action_map, described = lift_add_analytic, action_map_subtract_analytic, "; lift u = c(s) + π̃"
     return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
                    action_map, base.description + "; robust: randomised plant, world disturbance, memory "
                    "(z, a_prev)" + described, full_reduction=False, robust=True, memory_fields=extra)
@@ -434,9 +462,9 @@ def zero_offset_variant(base: Variant, name: str, keep_memory: bool = False) -> 
     s's memory, so u = u_d whenever x = x_d, whatever the memory holds (no integral action at zero error). The MDP,
     its reward and its group are base's; p(s0) is a function of the reference part of s (and of the memory),
     invariant because p is (verify-symmetry checks the pair)."""
-    if base.lift is not lift_add_reference:
-        raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d "
-                         f"(h(s, u_d) = 0), not {base.lift.__name__}")
+    if base.lift not in (lift_add_reference, lift_add_analytic):
+        raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d or the residual "
+                         f"lift u = c(s) + π̃ (u = u_d on the reference), not {base.lift.__name__}")
 
     def observe_pair(system, s):
         s0 = reference_state(system, base, s, keep_memory)
@@ -455,6 +483,11 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_ff"
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_ff")], "se2xr_robust_zo"))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_ff")], "se3_robust_zm", keep_memory=True))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_ff")], "se2xr_robust_zm",
+                                    keep_memory=True))
+# the residual lift u = c(s) + π̃ on the analytic controller, with the zero-offset actor (memory kept): on the
+# reference c(s0) = u_d (the geometric controller's feedforward), so u = u_d there as with _zm
+register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res", residual=True))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res")], "se3_robust_rm",
                                     keep_memory=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.

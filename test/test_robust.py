@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from eqtrack_ros import config, robust, symmetry, tracking
+from eqtrack_ros import config, robust, symmetry, tracking, variants
 from eqtrack_ros.config import ConfigError
 from eqtrack_ros.policy import PolicyError, load_policy, save_policy
 from eqtrack_ros.references import planned
@@ -59,6 +59,25 @@ def test_feedforward_lift_adds_u_d_and_keeps_the_reduction(name, variant):
     if name == "astrobee":  # the lift is the same function for both; its invariance checked once (compile time)
         report = symmetry.verify_variant(system, v, samples=8)
         assert report.passed, report.residuals
+
+
+def test_residual_lift_adds_the_analytic_controller():
+    """se3_robust_res: u = c(s) + scale * a with c the geometric controller (default gains), h its inverse; a = 0
+    flies the geometric controller itself."""
+    from eqtrack_ros.controllers import make_controller
+
+    system = make_system("astrobee")
+    v, plain = get_variant("astrobee", "se3_robust_res"), get_variant("astrobee", "se3_robust")
+    assert v.robust and v.layout == plain.layout and v.group is plain.group
+    s = tracking.initial_state(system, jax.random.PRNGKey(5), v)
+    c = np.asarray(make_controller(system, "geometric").command(s))
+    a = jnp.linspace(-0.5, 0.5, system.action_dim)
+    u = v.lift(system, s, a)
+    np.testing.assert_allclose(u, c + system.action_scale * a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(v.command(system, s, jnp.zeros(system.action_dim)), c, rtol=1e-6, atol=1e-7)
+    with pytest.raises(ValueError, match="one lift"):
+        variants.robust_variant(get_variant("astrobee", "se3"), "both", feedforward=True, residual=True)
 
 
 def test_verify_fails_when_the_group_does_not_rotate_the_disturbance():

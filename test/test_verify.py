@@ -70,6 +70,24 @@ def test_wrong_lift_is_rejected():
     assert report.residuals["lift"] > 1e-2 and not report.passed
 
 
+def test_lift_that_is_not_equivariant_is_rejected():
+    """A residual lift on a controller that reads a world-frame quantity (here the world velocity R v, fed back
+    as a body force) still inverts its h, but lift(Φ_g s, a) != Ψ_g lift(s, a): the lifted policy would act
+    differently on two states of one orbit. The equivariant residual lift passes."""
+    good = get_variant("astrobee", "se3_robust_res")
+
+    def c(system, s):
+        return variants.analytic_command(system, s) + jnp.concatenate([jnp.zeros(3), 0.5 * (s.x.R @ s.x.v)])
+
+    broken = dataclasses.replace(good, name="world_residual",
+                                 lift=lambda system, s, a: c(system, s) + system.action_scale * a,
+                                 action_map=lambda system, s, u: (u - c(system, s)) / system.action_scale)
+    system = make_system("astrobee")
+    report = symmetry.verify_variant(system, broken, samples=64)
+    assert report.residuals["lift"] > 1e-2 and not report.passed
+    assert symmetry.verify_variant(system, good, samples=64).passed
+
+
 def test_observation_that_drops_information_is_rejected():
     """(r - r_d, 0): still invariant, rewarded and transported consistently, but it has lost v - v_d; the
     rank of dp/ds (3) is below dim S - dim G (6), so verification fails on the information check alone."""

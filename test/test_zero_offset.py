@@ -78,7 +78,7 @@ def test_the_memory_kept_variant_keeps_the_memory_in_s0():
 
 
 @pytest.mark.parametrize("name,variant", [("astrobee", "se3_robust_zo"), ("quadrotor", "se2xr_robust_zo"),
-                                          ("astrobee", "se3_robust_zm")])
+                                          ("astrobee", "se3_robust_zm"), ("astrobee", "se3_robust_rm")])
 def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name, variant):
     system, v, path = _policy(tmp_path, name, variant=variant)
     pol = load_policy(path, system)
@@ -93,7 +93,7 @@ def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name
     assert not np.allclose(np.asarray(command(s)), u_d, atol=1e-3)
     # on the reference with an integral: u_d when s0 keeps the memory (_zm), the integral acts when it does not (_zo)
     wound = dataclasses.replace(on, memory=dataclasses.replace(fresh, integral=jnp.array([0.3, -0.2, 0.1])))
-    if v.name.endswith("_zm"):
+    if v.name.endswith(("_zm", "_rm")):
         np.testing.assert_allclose(np.asarray(command(wound)), u_d, rtol=1e-5, atol=1e-5)
     else:
         assert not np.allclose(np.asarray(command(wound)), u_d, atol=1e-3)
