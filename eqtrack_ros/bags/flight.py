@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from ..interface import DIAGNOSTICS, ODOM, REFERENCE, ROTORS, WRENCH
 from . import messages
 from .reader import Bag, BagError, open_bag
+from ..registry import takes_actuator_commands
 
 TYPES = dict((ODOM, REFERENCE, WRENCH, ROTORS, ("diagnostics", DIAGNOSTICS[1])))  # flight topic (relative) -> type
 # the tracker publishes on absolute /diagnostics (status name '<ns>/tracker: ...'); bags recorded before that hold
@@ -133,8 +134,6 @@ def load_flight(bag: Bag, namespace: str | None = None, system_name: str = "", s
     if not flight.system_name:
         raise BagError(f"{bag.path}: cannot tell which system flew (tracker diagnostics name "
                        f"{sorted(hardware) or 'none'}); pass --system")
-    from ..registry import takes_actuator_commands  # names only: no jax
-
     if takes_actuator_commands(flight.system_name) and not flight.rotors:
         raise BagError(f"{bag.path}: needed topic '{ns}/cmd_rotor_thrusts' ({flight.system_name} actuator commands) "
                        f"holds no messages")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from ..bags.flight import read_flight
 from ..outputs import check_output_dir, check_output_file
+from ..registry import system_names
 from .process import dds_profile, enable_compile_cache, flight_discovery_env, process_settings
 from ..evaluation.plot import plot_bags
 from .process import die_with_parent
@@ -188,8 +189,6 @@ def check_args(args):
     """
     def finite(*values):
         return all(math.isfinite(v) for v in values)
-
-    from ..registry import system_names  # names only: no jax
 
     if args.system not in system_names():
         raise ValueError(f"--system: unknown system {args.system!r}; known systems: {', '.join(system_names())}")
