@@ -8,6 +8,9 @@ STAMP  := $(VENV)/.stamp
 
 .PHONY: venv test test-fast demo policies bench clean
 
+# pytest-xdist workers of `make test` (its in-process part) and `make test-fast`
+TEST_WORKERS ?= auto
+
 venv: $(STAMP)
 
 # Re-runs pip only when the packaging metadata changes (or .venv is missing).
@@ -17,16 +20,21 @@ $(STAMP): setup.py setup.cfg package.xml
 	$(VPY) -m pip install --disable-pip-version-check -q -e '.[dev]'
 	touch $(STAMP)
 
-# Everything (what CI runs), and the in-process part: no ROS processes, no DDS, no colcon (the `ros` marker,
-# set by test/conftest.py). Both persist XLA compilations (test/conftest.py: the nodes' cache, $EQTRACK_JAX_CACHE,
-# safe to delete; `EQTRACK_JAX_CACHE= make test` runs cold, as a fresh machine does).
+# Everything (what CI runs), in two parts: the in-process tests (no ROS processes, no DDS, no colcon: the `ros`
+# marker, set by test/conftest.py) on every core (pytest-xdist, one module per worker: most of their time is XLA
+# compiling, one core each), then the tests that start ROS processes one at a time (they measure a flight's
+# messages, and each starts several processes of its own). Both parts always run; make fails if either does.
+# Both persist XLA compilations (test/conftest.py: the nodes' cache, $EQTRACK_JAX_CACHE, safe to delete;
+# `EQTRACK_JAX_CACHE= make test` runs cold, as a fresh machine does). `make test TEST_WORKERS=0`: one process.
 test: $(STAMP)
-	$(VPY) -m pytest -q --durations=25 test
+	@$(VPY) -m pytest -q --durations=15 $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadscope) \
+		-m "not ros" test; inproc=$$?; \
+	$(VPY) -m pytest -q --durations=15 -m ros test; ros=$$?; \
+	echo "make test: in-process tests exit $$inproc, ROS tests exit $$ros"; [ $$inproc -eq 0 ] && [ $$ros -eq 0 ]
 
 # test-fast runs on every core (pytest-xdist, one module per worker: module fixtures are built once) with a
 # persistent JAX compile cache of its own (.cache/jax-tests; safe to delete, `make clean` does): most of the
 # in-process suite's time is XLA compilation of the same programs, run after run.
-TEST_WORKERS ?= auto
 TEST_JAX_CACHE := $(CURDIR)/.cache/jax-tests
 test-fast: $(STAMP)
 	JAX_COMPILATION_CACHE_DIR=$(TEST_JAX_CACHE) JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=0 \

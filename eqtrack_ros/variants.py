@@ -189,26 +189,36 @@ def action_map_subtract_reference(system, s, u):
     return (u - s.u_d) / system.action_scale
 
 
-def analytic_command(system, s):
-    """c(s): `system`'s analytic controller (controllers.py, the first registered, default gains), clipped."""
+def analytic_command(system, s, controller: str | None = None):
+    """c(s): analytic controller `controller` of `system` (controllers.py, default gains; None: the system's first
+    registered one), clipped."""
     # lazy: controllers imports the systems package, which imports this module's dependencies
     from .controllers import make_controller
 
-    return make_controller(system).command(s)
+    return make_controller(system, controller).command(s)
 
 
-def lift_add_analytic(system, s, a):
-    """Residual lift: u = c(s) + scale * a, c the system's analytic controller (analytic_command): the policy
-    learns a correction to a tuned controller (residual RL). c is G-equivariant wherever the analytic controller
-    is (the geometric controllers see only relative pose and body twist errors; body wrenches and rotor thrusts
-    are not acted on), so h stays invariant and the quotient MDP is the same one (verify-symmetry checks it). The
-    controller's gains are part of the lift: a policy trained with them flies with them."""
-    return analytic_command(system, s) + system.action_scale * a
+_RESIDUAL_LIFTS: dict[str, tuple[Callable, Callable]] = {}
 
 
-def action_map_subtract_analytic(system, s, u):
-    """h(s, u) = u - c(s) (in normalised units)."""
-    return (u - analytic_command(system, s)) / system.action_scale
+def residual_lift(controller: str) -> tuple[Callable, Callable]:
+    """(lift, h) of the residual lift on analytic controller `controller`: u = c(s) + scale * a, h(s, u) =
+    (u - c(s)) / scale. The policy learns a correction to a tuned controller (residual RL). c is G-equivariant
+    wherever the analytic controller is (the geometric controllers see only relative pose and body-twist errors
+    and the reference's heading; body wrenches and rotor thrusts are not acted on), so h stays invariant and the
+    quotient MDP is the same one (verify-symmetry checks the lift's equivariance). The controller's gains
+    (controllers.DEFAULT_GAINS) are part of the lift: a policy trained with them flies with them. The lift is named
+    `lift_add_<controller>` (the policy file records it)."""
+    if controller not in _RESIDUAL_LIFTS:
+        def lift(system, s, a):
+            return analytic_command(system, s, controller) + system.action_scale * a
+
+        def action_map(system, s, u):
+            return (u - analytic_command(system, s, controller)) / system.action_scale
+
+        lift.__name__, action_map.__name__ = f"lift_add_{controller}", f"action_map_subtract_{controller}"
+        _RESIDUAL_LIFTS[controller] = (lift, action_map)
+    return _RESIDUAL_LIFTS[controller]
 
 
 # --- observations ---------------------------------------------------------------------------
@@ -382,7 +392,7 @@ def _shipped_memory_layout(system_name: str) -> tuple[tuple[str, int], ...]:
 
 
 def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False,
-                   residual: bool = False) -> Variant:
+                   residual: str = "") -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
     The registered layout's memory fields are the shipped profile's (robust.memory_layout); `for_system` gives a
     user profile's (another memory.action_history, no previous_action).
@@ -391,7 +401,7 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, feedfor
     exact and the policy learns the feedback only. It is a state-dependent reparametrisation of the actions, not a
     group: u_d is unchanged by every group here (body wrenches, rotor thrusts, and TR^3's forces are not acted on),
     so h is invariant and the quotient MDP is the same one (verify-symmetry checks it).
-    residual=True: the lift u = c(s) + π̃(p(s)), c the system's analytic controller (lift_add_analytic)."""
+    residual="<controller>": the lift u = c(s) + π̃(p(s)), c that analytic controller (residual_lift)."""
     extra = _shipped_memory_layout(base.system)
     if feedforward and residual:
         raise ValueError("a robust variant has one lift: feedforward or residual, not both")
@@ -399,7 +409,8 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, feedfor
     if feedforward:
         lift, action_map, described = lift_add_reference, action_map_subtract_reference, "; lift u = π̃ + u_d"
     if residual:
-        lift, action_map, described = lift_add_analytic, action_map_subtract_analytic, "; lift u = c(s) + π̃"
+        lift, action_map = residual_lift(residual)
+        described = f"; lift u = c(s) + π̃, c the {residual} controller"
     return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
                    action_map, base.description + "; robust: randomised plant, world disturbance, memory "
                    "(z, a_prev)" + described, full_reduction=False, robust=True, memory_fields=extra)
@@ -462,7 +473,7 @@ def zero_offset_variant(base: Variant, name: str, keep_memory: bool = False) -> 
     s's memory, so u = u_d whenever x = x_d, whatever the memory holds (no integral action at zero error). The MDP,
     its reward and its group are base's; p(s0) is a function of the reference part of s (and of the memory),
     invariant because p is (verify-symmetry checks the pair)."""
-    if base.lift not in (lift_add_reference, lift_add_analytic):
+    if base.lift is not lift_add_reference and base.lift not in [f for f, _ in _RESIDUAL_LIFTS.values()]:
         raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d or the residual "
                          f"lift u = c(s) + π̃ (u = u_d on the reference), not {base.lift.__name__}")
 
@@ -486,8 +497,12 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_
                                     keep_memory=True))
 # the residual lift u = c(s) + π̃ on the analytic controller, with the zero-offset actor (memory kept): on the
 # reference c(s0) = u_d (the geometric controller's feedforward), so u = u_d there as with _zm
-register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res", residual=True))
+# (the quadrotor's on the gains re-tuned for model-mismatch plants, which fly both the nominal and realistic plants)
+register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res", residual="geometric"))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res")], "se3_robust_rm",
+                                    keep_memory=True))
+register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res", residual="geometric_realistic"))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_res")], "se2xr_robust_rm",
                                     keep_memory=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.

@@ -77,7 +77,7 @@ def test_residual_lift_adds_the_analytic_controller():
     np.testing.assert_allclose(v.action_map(system, s, u), a, rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(v.command(system, s, jnp.zeros(system.action_dim)), c, rtol=1e-6, atol=1e-7)
     with pytest.raises(ValueError, match="one lift"):
-        variants.robust_variant(get_variant("astrobee", "se3"), "both", feedforward=True, residual=True)
+        variants.robust_variant(get_variant("astrobee", "se3"), "both", feedforward=True, residual="geometric")
 
 
 def test_verify_fails_when_the_group_does_not_rotate_the_disturbance():

@@ -77,7 +77,7 @@ def test_lift_that_is_not_equivariant_is_rejected():
     good = get_variant("astrobee", "se3_robust_res")
 
     def c(system, s):
-        return variants.analytic_command(system, s) + jnp.concatenate([jnp.zeros(3), 0.5 * (s.x.R @ s.x.v)])
+        return variants.analytic_command(system, s, "geometric") + jnp.concatenate([jnp.zeros(3), 0.5 * (s.x.R @ s.x.v)])
 
     broken = dataclasses.replace(good, name="world_residual",
                                  lift=lambda system, s, a: c(system, s) + system.action_scale * a,
