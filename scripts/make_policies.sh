@@ -74,16 +74,18 @@ for system in $SYSTEMS; do
   fi
 done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each on the system's recipe with a longer budget
-# (the randomised MDP is harder; the curves still rose at the nominal one). Astrobee's is se3_robust_zm (zero-offset
-# actor, feedforward lift, command delay and the last 4 commands in its memory), one seed per process (515-680 s a
-# seed: BENCHMARKS.md, "Wall-clock to a deployable policy").
+# (the randomised MDP is harder; the curves still rose at the nominal one). Astrobee has two, both with a zero-offset
+# actor, the command delay and the last 4 commands in the memory: se3_robust_zm (feedforward lift u = u_d + π̃) and
+# se3_robust_rm (residual lift u = c(s) + π̃ on the geometric controller); one seed per process (450-520 s a seed:
+# BENCHMARKS.md, "2026-12-24"). select-default (below) picks the deployed file among all of them.
 # ROBUST_VARIANTS lists each system's robust variants; ROBUST_SPLIT gives each variant's seeds per process in order
 # (e.g. "4 6": seeds 0-3, then 4-9, in two processes; the shipped files were trained with these splits, and are
 # reproduced with them; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
-declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust_zm" [quadrotor]="se2xr_robust")
+declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust_zm se3_robust_rm" [quadrotor]="se2xr_robust")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
-declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust_zm]="1 1 1 1 1 1 1 1 1 1" [se2xr_robust]="5 5")
+declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust_zm]="1 1 1 1 1 1 1 1 1 1"
+                         [se3_robust_rm]="1 1 1 1 1 1 1 1 1 1" [se2xr_robust]="5 5")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do
     for variant in ${ROBUST_VARIANTS[$system]}; do

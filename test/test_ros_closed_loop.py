@@ -22,9 +22,10 @@ MARGIN = 1.5
 # se3_robust seed 2 (was se3: 6.89 / 0.388; the robust one is the more precise on the realistic plant, not here);
 # 2026-12-22: quadrotor se2xr_robust seed 3, trained with wind σ 0.5 N (se2xr: 3.61 / 0.277); Astrobee
 # se3_robust_zm seed 5 (the command history; se3_robust seed 2 was 6.91 / 1.08: the zero-offset actor settles on
-# the reference, its transient is slower)
+# the reference, its transient is slower); 2026-12-24: Astrobee se3_robust_rm seed 6 (the residual on the geometric
+# controller; se3_robust_zm seed 5 was 7.66 / 0.00625)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
-                        "astrobee": {"rms": 7.66, "rms_settled": 0.00625},
+                        "astrobee": {"rms": 7.02, "rms_settled": 0.00313},
                         "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
