@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+from .. import registry
 from ..config import ConfigError
 from ..outputs import check_output_dir, check_output_file, writing
 from ..policy import default_policy_path
@@ -138,7 +139,8 @@ def register(sub) -> None:
                                      "if present, else the shipped best seed policies/<system>/<variant>.json")
     p.add_argument("--policy", help="one policy file (.json/.npz/stem)")
     p.add_argument("--seeds-dir", help="directory of per-seed policies (seed_<k>.json, as `eqtrack train` writes)")
-    p.add_argument("--controller", help="analytic controller: particle pd | astrobee geometric | quadrotor geometric")
+    named = " | ".join(f"{system} {' / '.join(registry.controller_names(system))}" for system in registry.system_names())
+    p.add_argument("--controller", help=f"analytic controller: {named}")
     p.add_argument("--reference-file", help="CSV reference (see references/csv_io.py) instead of Lissajous references; "
                    "it replaces --duration (each rollout lasts the file's span) and is flown --trajectories times "
                    "(only the initial offsets differ)")
