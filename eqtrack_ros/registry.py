@@ -46,6 +46,11 @@ def controller_names(system: str) -> list[str]:
     return list(CONTROLLERS.get(system, ()))
 
 
+def controllers_text() -> str:
+    """Each robot's analytic controllers in one line ("particle: pd; astrobee: geometric; ..."), for help texts."""
+    return "; ".join(f"{s}: {', '.join(controller_names(s))}" for s in system_names() if controller_names(s))
+
+
 def check_implemented(what: str, implemented: dict, declared: dict) -> None:
     """RuntimeError unless `implemented` (built from the implementations) equals `declared` (from this module),
     names and order alike: called at import by systems/__init__.py and controllers.py."""

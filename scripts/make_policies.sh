@@ -76,9 +76,9 @@ done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each on the system's recipe with a longer budget
 # (the randomised MDP is harder; the curves still rose at the nominal one). Astrobee has two, both with a zero-offset
 # actor, the command delay and the last 4 commands in the memory: se3_robust_zm (feedforward lift u = u_d + π̃) and
-# se3_robust_rm (residual lift u = c(s) + π̃ on the geometric controller); one seed per process (450-520 s a seed:
+# se3_robust_rm (residual lift u = c(s) + π̃ on the geometric controller); one seed per process (450-546 s a seed:
 # BENCHMARKS.md, "2026-12-24"). The quadrotor has se2xr_robust (feedforward lift) and se2xr_robust_rm (the residual
-# on geometric_realistic with a zero-offset actor; one seed per process, 810-1080 s a seed with two side by side).
+# on geometric_realistic with a zero-offset actor; one seed per process, 634-1079 s a seed with two side by side).
 # select-default (below) picks the deployed file among all of them.
 # ROBUST_VARIANTS lists each system's robust variants; ROBUST_SPLIT gives each variant's seeds per process in order
 # (e.g. "4 6": seeds 0-3, then 4-9, in two processes; the shipped files were trained with these splits, and are

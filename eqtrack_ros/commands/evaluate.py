@@ -139,8 +139,7 @@ def register(sub) -> None:
                                      "if present, else the shipped best seed policies/<system>/<variant>.json")
     p.add_argument("--policy", help="one policy file (.json/.npz/stem)")
     p.add_argument("--seeds-dir", help="directory of per-seed policies (seed_<k>.json, as `eqtrack train` writes)")
-    named = " | ".join(f"{system} {' / '.join(registry.controller_names(system))}" for system in registry.system_names())
-    p.add_argument("--controller", help=f"analytic controller: {named}")
+    p.add_argument("--controller", help=f"analytic controller ({registry.controllers_text()})")
     p.add_argument("--reference-file", help="CSV reference (see references/csv_io.py) instead of Lissajous references; "
                    "it replaces --duration (each rollout lasts the file's span) and is flown --trajectories times "
                    "(only the initial offsets differ)")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..bags.flight import read_flight
 from ..outputs import check_output_dir, check_output_file
-from ..registry import system_names
+from ..registry import controllers_text, system_names
 from .process import dds_profile, enable_compile_cache, flight_discovery_env, process_settings
 from ..evaluation.plot import plot_bags
 from .process import die_with_parent
@@ -41,7 +41,8 @@ def build_parser():
                     "quadrotor")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--variant", default="", help="policy variant (default: the full reduction)")
-    g.add_argument("--controller", default="policy", help="'policy' (default) or an analytic baseline")
+    g.add_argument("--controller", default="policy",
+                   help=f"'policy' (default) or an analytic baseline ({controllers_text()})")
     ap.add_argument("--policy", default="", help="policy file (default: the shipped one)")
     ap.add_argument("--duration", type=float, default=30.0, help="s of sim time (default 30)")
     ap.add_argument("--reference-file", default="", help="CSV reference instead of a Lissajous draw")

@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.msg import ParameterType as T
 
-from ..registry import controller_names, system_names  # names only: no jax
+from ..registry import controllers_text, system_names  # names only: no jax
 
 KINDS = ("string", "double", "integer", "bool", "double[]")
 _TYPE_WORDS = {"string": "a string", "double": "a double (write 1.0, not 1)", "integer": "an integer",
@@ -41,9 +41,7 @@ class Param(NamedTuple):
 def registry_words() -> dict:
     """The values of `{systems}` and `{controllers}` in descriptions, from the system and controller registries."""
 
-    names = system_names()
-    baselines = "; ".join(f"{s}: {', '.join(controller_names(s))}" for s in names if controller_names(s))
-    return {"systems": ", ".join(names), "controllers": baselines}
+    return {"systems": ", ".join(system_names()), "controllers": controllers_text()}
 
 
 def describe(param: Param, words: dict | None = None) -> str:
