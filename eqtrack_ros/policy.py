@@ -30,7 +30,6 @@ import numpy as np
 
 from .config import ConfigError
 from . import __version__
-from .config import to_dict
 
 FORMAT_VERSION = 1
 SOURCE_POLICY_DIR = Path(__file__).resolve().parent.parent / "policies"
@@ -177,26 +176,24 @@ def save_policy(
         # lazy: imports jax (start-up time of this module)
         from . import robust
 
+        system = robust.for_variant(system, variant)  # the section this variant trains with
         meta["memory"] = robust.memory_metadata(system)
-        meta["robust"] = {"hash": robust.section_hash(system), "section": _to_dict(robust.section_of(system))}
+        meta["robust"] = {"hash": robust.section_hash(system), "section": robust.section_dict(system)}
     with open(stem.with_suffix(".npz"), "wb") as fh:
         np.savez(fh, **arrays)
     stem.with_suffix(".json").write_text(json.dumps(meta, indent=2, sort_keys=False) + "\n")
     return stem.with_suffix(".json")
 
 
-def _to_dict(obj):
-
-    return to_dict(obj)
-
-
 def _check_robust(path: Path, meta: dict, system, variant) -> None:
-    """A robust variant's file records its memory (layout, update rule, parameters) and the profile's robust
-    section hash; both must match the running profile (the tracker carries the memory by the profile's rule)."""
+    """A robust variant's file records its memory (layout, update rule, parameters) and its robust section's hash
+    (the profile's section with the variant's own changes, robust.for_variant); both must match the running
+    profile's (the tracker carries the memory by that section's rule)."""
     # lazy: imports jax (start-up time of this module)
     from . import robust
 
     try:
+        system = robust.for_variant(system, variant)  # the section this variant trains and flies with
         want_mem, want_hash = robust.memory_metadata(system), robust.section_hash(system)
     except ConfigError as exc:
         raise PolicyError(f"{path}: {exc}") from None
@@ -284,15 +281,18 @@ class Policy:
 
         _check_profile(self.path, self.metadata, system)
         variant = self.variant
+        robust_variant = getattr(variant, "robust", False)
+        if robust_variant:
+            # lazy: imports jax (start-up time of this module)
+            from . import robust
+
+            system = robust.for_variant(system, variant)  # its memory and observation follow the variant's section
 
         def command(s):  # numpy weights enter the trace as constants
             return policy_command(system, variant, s, self.layers, self.obs_mean, self.obs_var, self.obs_clip,
                                   self.obs_normalisation, self.activation)
 
-        if getattr(variant, "robust", False):
-            # lazy: imports jax (start-up time of this module)
-            from . import robust
-
+        if robust_variant:
             return Controller(name=f"policy:{variant.key}", system=system, command=command,
                               memory_init=lambda s: robust.memory_init(system, variant, s),
                               memory_update=lambda s, u: robust.memory_update(system, variant, s, u),

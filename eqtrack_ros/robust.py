@@ -27,6 +27,8 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         frequency: [0.02, 0.15]           # Hz, planned Lissajous references (stated, see references/)
       rho: {...}                  # field overrides of the profile's rho for training (optional)
       initial: {...}              # field overrides of the profile's initial for training (optional)
+      variants:                   # changes to this section for one robust variant (optional; for_variant)
+        NAME: {randomisation: {command_delay: [0.0, 1.5]}, memory: {action_history: 4}}
 
 The extended tracking state s = (x, x_d, u_d, theta, W, y, m): theta the per-episode plant parameters (body
 frame / actuator space: G does not act on them), W the world-frame disturbance force (Φ_g rotates it:
@@ -137,6 +139,8 @@ class RobustSection:
     precision: Precision = Precision()
     rho: dict[str, Any] = field(default_factory=dict)  # overrides of profile.rho fields (training only)
     initial: dict[str, Any] = field(default_factory=dict)  # overrides of profile.initial fields (training only)
+    # variant name -> changes to this section (nested keys as above) for that robust variant alone (for_variant)
+    variants: dict[str, Any] = field(default_factory=dict)
 
     def __hash__(self):  # dict fields: hash the canonical values (profiles are hashed by jit closures)
         return hash(config.stable_hash(self))
@@ -185,6 +189,51 @@ def check_section(sec: RobustSection, system_cls, where: str) -> None:
     e = sec.envelope
     if not (e.max_speed > 0 and e.max_angular_rate >= 0 and 0 <= e.frequency[0] <= e.frequency[1]):
         raise ConfigError(f"{where}.envelope: need max_speed > 0, max_angular_rate >= 0, 0 <= frequency low <= high")
+    for name, changes in sec.variants.items():
+        check_section(merged_section(sec, changes, f"{where}.variants.{name}"), system_cls, f"{where}.variants.{name}")
+
+
+def merged_section(sec: RobustSection, changes, where: str) -> RobustSection:
+    """`sec` with `changes` (a nested mapping of its keys) applied: mappings merge key by key, any other value
+    replaces; the result has no `variants` of its own. ConfigError (naming `where`) for an unknown key or type."""
+    if not isinstance(changes, dict) or not changes:
+        raise ConfigError(f"{where}: expected a non-empty mapping of robust-section keys, got {changes!r}")
+    if "variants" in changes:
+        raise ConfigError(f"{where}: a variant's changes cannot hold `variants`")
+
+    def merge(base, over):
+        if isinstance(base, dict) and isinstance(over, dict):
+            return {**base, **{k: merge(base[k], v) if k in base else v for k, v in over.items()}}
+        return over
+
+    d = config.to_dict(sec)
+    d["variants"] = {}
+    return config.from_dict(RobustSection, merge(d, changes), where=where)
+
+
+def for_variant(system, variant):
+    """The system whose robust section is the one `variant` trains and flies with: the profile's section with
+    its `variants[variant.name]` changes applied (dynamics, costs, limits and the profile hash unchanged), or
+    `system` itself when there are none (every non-robust variant; idempotent). Training, policy files,
+    evaluation, verify-symmetry and the tracker's memory all take the section from here."""
+    sec = getattr(system.profile, "robust", None)
+    if sec is None or not getattr(variant, "robust", False) or variant.name not in sec.variants:
+        return system
+    key = (type(system), system.hash(), config.stable_hash(sec), variant.name)  # profiles hold dicts: unhashable
+    if key not in _VARIANT_SYSTEMS:
+        prof = system.profile
+        merged = merged_section(sec, sec.variants[variant.name], f"{prof.name}.robust.variants.{variant.name}")
+        _VARIANT_SYSTEMS[key] = type(system)(dataclasses.replace(prof, robust=merged))
+    return _VARIANT_SYSTEMS[key]
+
+
+_VARIANT_SYSTEMS: dict = {}  # one system per (profile, section, variant): jit caches see the same object
+
+
+def unknown_variant_changes(system, known) -> list[str]:
+    """Names in the section's `variants` that are not among `known` (the system's robust variants)."""
+    sec = getattr(system.profile, "robust", None)
+    return [] if sec is None else sorted(set(sec.variants) - set(known))
 
 
 def section_of(system) -> RobustSection:
@@ -194,10 +243,19 @@ def section_of(system) -> RobustSection:
     return sec
 
 
+def section_dict(system) -> dict:
+    """The section as a plain dict, less its per-variant changes (for_variant applies those; a policy file
+    records the section it was trained with)."""
+    d = config.to_dict(section_of(system))
+    d.pop("variants", None)
+    return d
+
+
 def section_hash(system) -> str:
     """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history)
-    are left out while they are at their defaults, so the policies trained before they existed still load."""
-    d = config.to_dict(section_of(system))
+    are left out while they are at their defaults, so the policies trained before they existed still load; so
+    are the per-variant changes (the section of for_variant(system, v) is hashed for v's files)."""
+    d = section_dict(system)
     if int(d["memory"].get("action_history", 1)) == 1:
         d["memory"].pop("action_history", None)
     for key in ("rotor_drag", "command_delay"):

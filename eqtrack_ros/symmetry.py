@@ -205,7 +205,9 @@ def _one_sample(system: System, variant: Variant, key):
 
 
 def verify_variant(system: System, variant: Variant, samples: int = 512, seed: int = 0) -> Report:
-    """Check one variant on `samples` random (s, u, g) triples; returns the max residual per check."""
+    """Check one variant on `samples` random (s, u, g) triples; returns the max residual per check (a robust
+    variant in the MDP of its own section, robust.for_variant)."""
+    system = robust.for_variant(system, variant)
     keys = jax.random.split(jax.random.PRNGKey(seed), samples)
     res, rank = jax.jit(jax.vmap(lambda k: _one_sample(system, variant, k)))(keys)
     worst = jnp.max(res, axis=0)

@@ -113,6 +113,7 @@ class TrackingEnv:
             variant = get_variant(self.system.name, variant)
         if variant.system != self.system.name:
             raise ValueError(f"variant {variant.key} does not belong to system '{self.system.name}'")
+        self.system = robust.for_variant(self.system, variant)  # a robust variant's section (its own changes)
         self.variant = for_system(variant, self.system)  # a robust variant's memory fields: this profile's
 
     @property

@@ -23,7 +23,7 @@ from . import lie
 from .config import ConfigError
 from .systems import make_system
 from .systems.rigid_body import random_rotation
-from .robust import memory_init, memory_layout, observe_memory
+from .robust import for_variant, memory_init, memory_layout, observe_memory, unknown_variant_changes
 
 Array = jax.Array
 
@@ -419,10 +419,16 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, feedfor
 def for_system(variant: Variant, system) -> Variant:
     """`variant` with the observation layout of `system`'s profile: a robust variant's memory fields follow the
     profile's `robust.memory` (robust.memory_layout), so a user profile that observes, say, the last 8 commands
-    trains and loads with that layout; every other variant (and the shipped profiles) is returned unchanged."""
+    trains and loads with that layout (with the section's changes for this variant, robust.for_variant); every
+    other variant is returned unchanged. ConfigError for a `robust.variants` entry that names no robust variant of
+    the system (a typo there would otherwise train with the plain section)."""
     if not variant.robust:
         return variant
-    fields = memory_layout(system)
+    unknown = unknown_variant_changes(system, [v.name for v in robust_variants(system.name)])
+    if unknown:
+        raise ConfigError(f"profile '{system.profile.name}': robust.variants names {unknown}, not robust variants "
+                          f"of {system.name} ({', '.join(v.name for v in robust_variants(system.name))})")
+    fields = memory_layout(for_variant(system, variant))
     if fields == variant.memory_fields:
         return variant
     n = len(variant.memory_fields)
@@ -454,35 +460,42 @@ register_robust(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_ff", f
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_ff", feedforward=True))
 
 
-def reference_state(system, variant: Variant, s, keep_memory: bool = False):
+def reference_state(system, variant: Variant, s, keep_memory: bool = False, zero_integral: bool = False):
     """s0: s with the robot on its reference (x = x_d) and the memory as at a reset there (no integral, a_prev =
-    h(s0, u_d)), or with keep_memory the memory of s unchanged. Φ_g acts on x and x_d alike (and on the memory as
-    on the state), so Φ_g(s)0 = Φ_g(s0): p(s0) is invariant whenever p is."""
+    h(s0, u_d)), or with keep_memory the memory of s unchanged, or with keep_memory and zero_integral the
+    commands of s's memory kept and its integral 0. Φ_g acts on x and x_d alike (and on the memory as on the
+    state; it rotates z, and 0 to 0), so Φ_g(s)0 = Φ_g(s0): p(s0) is invariant whenever p is."""
     s0 = dataclasses.replace(s, x=s.x_d)
-    if s.memory is None or keep_memory:
+    if s.memory is None or (keep_memory and not zero_integral):
         return s0
+    if keep_memory:
+        return dataclasses.replace(s0, memory=dataclasses.replace(s.memory, integral=jnp.zeros_like(s.memory.integral)))
     return dataclasses.replace(s0, memory=memory_init(system, variant, s0))
 
 
-def zero_offset_variant(base: Variant, name: str, keep_memory: bool = False) -> Variant:
+def zero_offset_variant(base: Variant, name: str, keep_memory: bool = False, zero_integral: bool = False) -> Variant:
     """`base` (a variant with the feedforward lift u = π̃ + u_d) with a zero-offset actor: the observation is
     (p(s), p(s0)) (reference_state) and the policy's normalised action is N(p(s)) - N(p(s0)) for its network N
     (policy.actor_mean). On the reference the action is exactly 0, so u = u_d: the reference is a fixed point of
     the closed loop on the nominal plant whatever the network learned. keep_memory=False: s0 has a fresh memory,
     so that point is (x = x_d, no integral) and the memory can still act at zero error; keep_memory=True: s0 keeps
-    s's memory, so u = u_d whenever x = x_d, whatever the memory holds (no integral action at zero error). The MDP,
+    s's memory, so u = u_d whenever x = x_d, whatever the memory holds (no integral action at zero error);
+    keep_memory and zero_integral: s0 keeps s's commands (with a delay, what is still pending) and has no
+    integral, so u = u_d at x = x_d with z = 0 and the integral can act at zero error. The MDP,
     its reward and its group are base's; p(s0) is a function of the reference part of s (and of the memory),
     invariant because p is (verify-symmetry checks the pair)."""
+    if zero_integral and not keep_memory:
+        raise ValueError(f"{name}: zero_integral applies to a kept memory (a fresh one has no integral already)")
     if base.lift is not lift_add_reference and base.lift not in [f for f, _ in _RESIDUAL_LIFTS.values()]:
         raise ValueError(f"{base.key}: a zero-offset actor needs the feedforward lift u = π̃ + u_d or the residual "
                          f"lift u = c(s) + π̃ (u = u_d on the reference), not {base.lift.__name__}")
 
     def observe_pair(system, s):
-        s0 = reference_state(system, base, s, keep_memory)
+        s0 = reference_state(system, base, s, keep_memory, zero_integral)
         return jnp.concatenate([base.observe(system, s), base.observe(system, s0)])
 
     observe_pair.__name__ = f"{base.observe.__name__}_and_at_reference"
-    kept = ", memory kept" if keep_memory else ", fresh memory"
+    kept = (", commands kept, no integral" if zero_integral else ", memory kept") if keep_memory else ", fresh memory"
     return dataclasses.replace(base, name=name, layout=base.layout + _prefixed("ref.", base.layout),
                                observe=observe_pair, zero_offset=True,
                                description=base.description + f"; zero-offset actor N(p(s)) - N(p(s0)){kept}")
@@ -504,6 +517,11 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res
 register_robust(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res", residual="geometric_realistic"))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_res")], "se2xr_robust_rm",
                                     keep_memory=True))
+# _rm's s0 keeps the integral, so the integral cannot act at zero error: a constant force (a mass or centre-of-mass
+# error) is held only by a steady position error (docs/robust_training.md, 2026-12-24). _ri: s0 keeps the commands
+# and has no integral.
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_res")], "se2xr_robust_ri",
+                                    keep_memory=True, zero_integral=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.
 

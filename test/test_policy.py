@@ -13,7 +13,7 @@ import pytest
 
 from eqtrack_ros import policy as pol
 from eqtrack_ros.policy import PolicyError, default_policy_path, load_policy, save_policy
-from eqtrack_ros.variants import all_variants, full_reductions, get_variant
+from eqtrack_ros.variants import all_variants, full_reductions, get_variant, robust_variants
 from eqtrack_ros.systems import make_system
 from eqtrack_ros.systems.particle import Particle
 from eqtrack_ros.tracking import TrackingEnv
@@ -315,23 +315,35 @@ def test_copied_policy_still_loads(tmp_path):
     assert load_policy(dst / "q.json").variant.key == "particle/tr3xr3"
 
 
-@pytest.mark.parametrize("variant", all_variants(), ids=lambda v: v.key)
+_SHIPPED_ROBUST = [v for v in robust_variants() if (pol.SOURCE_POLICY_DIR / v.system / v.name).is_dir()]
+
+
+@pytest.mark.parametrize("variant", all_variants() + _SHIPPED_ROBUST, ids=lambda v: v.key)
 def test_shipped_seeds_load_and_include_the_default(variant):
     """Every training seed ships in policies/<system>/<variant>/seed_<k>.json (Table I's mean ± std over
-    seeds); each loads for its variant, the seeds differ, and the tracker's default is one of them."""
+    seeds; issue 15's 10 for a robust variant); each loads for its variant against the shipped profile (a robust
+    variant's section with its own changes, robust.for_variant: a changed section makes old files refuse to
+    load), the seeds differ, and the tracker's default is one of them."""
     d = pol.SOURCE_POLICY_DIR / variant.system / variant.name
     paths = sorted(d.glob("seed_*.json"))
     assert len(paths) >= 2, f"fewer than 2 seeds shipped in {d}"
+    if variant.robust:
+        assert len(paths) == 10, f"{d}: {len(paths)} seeds shipped, issue 15 asks for 10"
     system = make_system(variant.system)
     seeds = []
     for path in paths:
         p = load_policy(path, system)
-        assert p.variant is variant
+        # a robust variant's layout follows the profile's section (variants.for_system): the same variant by key
+        assert p.variant is variant or (variant.robust and p.variant.key == variant.key)
         assert path.stem == f"seed_{p.metadata['training']['seed']}"
         seeds.append(p.metadata["training"]["seed"])
     assert len(set(seeds)) == len(seeds)
     default = (d.parent / f"{variant.name}.npz").read_bytes()
     assert any(path.with_suffix(".npz").read_bytes() == default for path in paths)
+
+
+def test_some_robust_variants_ship_for_every_system():
+    assert {v.system for v in _SHIPPED_ROBUST} == {"particle", "astrobee", "quadrotor"}
 
 
 _ACTION_DAMAGE = {

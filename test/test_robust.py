@@ -11,7 +11,7 @@ import pytest
 
 from eqtrack_ros import config, robust, symmetry, tracking, variants
 from eqtrack_ros.config import ConfigError
-from eqtrack_ros.policy import PolicyError, load_policy, save_policy
+from eqtrack_ros.policy import SOURCE_POLICY_DIR, PolicyError, load_policy, save_policy
 from eqtrack_ros.references import planned
 from eqtrack_ros.systems import make_system
 from eqtrack_ros.tracker import inputs
@@ -381,6 +381,61 @@ def test_action_history_must_be_a_small_positive_integer(tmp_path, bad, match):
     p.write_text(yaml.safe_dump(data))
     with pytest.raises(ConfigError, match="need previous_action: true"):
         make_system("quadrotor", p)
+
+
+def test_a_variants_changes_to_the_section_apply_to_it_alone(tmp_path):
+    """robust.variants.NAME: the shipped quadrotor profile trains se2xr_robust_rm with a command delay and a
+    4-command history, and se2xr_robust with the plain section, whose hash (that of its shipped files) is
+    unchanged; everything that builds the variant's MDP, file or memory takes the merged section."""
+    system = make_system("quadrotor")
+    plain, rm = get_variant("quadrotor", "se2xr_robust"), get_variant("quadrotor", "se2xr_robust_rm")
+    assert robust.for_variant(system, plain) is system
+    assert robust.for_variant(system, get_variant("quadrotor", "se2xr")) is system  # not robust
+    s_rm = robust.for_variant(system, rm)
+    assert s_rm is robust.for_variant(system, rm) and robust.for_variant(s_rm, rm) is s_rm  # cached, idempotent
+    assert s_rm.hash() == system.hash() and s_rm.profile.robust.variants == {}
+    assert s_rm.profile.robust.randomisation.command_delay == (0.0, 1.5)
+    assert system.profile.robust.randomisation.command_delay == (0.0, 0.0)
+    assert s_rm.profile.robust.memory.action_history == 4 and system.profile.robust.memory.action_history == 1
+    assert s_rm.profile.robust.randomisation.rotor_drag == system.profile.robust.randomisation.rotor_drag  # merged
+    shipped = json.loads((SOURCE_POLICY_DIR / "quadrotor" / "se2xr_robust.json").read_text())
+    assert robust.section_hash(system) == shipped["robust"]["hash"]
+    assert robust.section_hash(s_rm) != robust.section_hash(system)
+    env = tracking.TrackingEnv(system, "se2xr_robust_rm")
+    assert env.system is s_rm and robust.delay_buffer(env.system) == 2
+    assert env.variant.memory_fields == tuple(robust.memory_layout(s_rm))
+    assert dict(env.variant.memory_fields)["a_prev"] == 4 * system.action_dim
+    assert symmetry.verify_variant(system, rm, samples=SAMPLES).passed
+    n = env.obs_size // 2  # a zero-offset actor: the network sees p(s) and p(s0) in turn
+    path = save_policy(tmp_path / "rm", system, env.variant, [(np.zeros((n, 4)), np.zeros(4)),
+                       (np.zeros((4, 4)), np.zeros(4))], np.zeros(4), np.zeros(2 * n), np.ones(2 * n), hidden=(4,))
+    meta = json.loads(path.read_text())
+    assert meta["robust"]["hash"] == robust.section_hash(s_rm) and "variants" not in meta["robust"]["section"]
+    assert meta["memory"]["action_history"] == 4
+    assert load_policy(path, system).controller(system).system is s_rm
+
+
+def test_a_variants_changes_are_checked(tmp_path):
+    import yaml
+
+    from eqtrack_ros.systems import PROFILE_DIR
+
+    data = yaml.safe_load((PROFILE_DIR / "quadrotor.yaml").read_text())
+    p = tmp_path / "q.yaml"
+    for change, match in (({"randomisation": {"command_delay": [1.5, 0.0]}},
+                           "variants.se2xr_robust_rm.randomisation.command_delay: need"),
+                          ({"memory": {"action_histroy": 4}}, "action_histroy"),
+                          ({}, "non-empty mapping")):
+        bad = json.loads(json.dumps(data))
+        bad["robust"]["variants"]["se2xr_robust_rm"] = change
+        p.write_text(yaml.safe_dump(bad))
+        with pytest.raises(ConfigError, match=match):
+            make_system("quadrotor", p)
+    bad = json.loads(json.dumps(data))
+    bad["robust"]["variants"]["se2xr_robust_mr"] = bad["robust"]["variants"].pop("se2xr_robust_rm")
+    p.write_text(yaml.safe_dump(bad))
+    with pytest.raises(ConfigError, match="se2xr_robust_mr.*not robust variants"):
+        tracking.TrackingEnv(make_system("quadrotor", p), "se2xr_robust")
 
 
 # --- the policy file and the tracker core ---------------------------------------------------------

@@ -17,14 +17,16 @@ from eqtrack_ros.systems import make_system
 from eqtrack_ros.tracker.core import RuntimeConfig, TrackerCore
 from eqtrack_ros.tracker.inputs import Odometry
 from eqtrack_ros.training.recipe import load_config
-from eqtrack_ros.variants import get_variant, reference_state, zero_offset_variant
+from eqtrack_ros.variants import for_system, get_variant, reference_state, zero_offset_variant
 
 ZO = {"astrobee": "se3_robust_zo", "quadrotor": "se2xr_robust_zo"}
 
 
 def _policy(tmp_path, name, seed=0, tie=True, variant=None):
     """A random zero-offset policy file with non-trivial normalisation statistics."""
-    system, v = make_system(name), get_variant(name, variant or ZO[name])
+    v = get_variant(name, variant or ZO[name])
+    system = robust.for_variant(make_system(name), v)  # the variant's own section (a delay for the quadrotor's _r*)
+    v = for_system(v, system)
     rng = np.random.default_rng(seed)
     n = v.obs_size // 2
     sizes = [n, 16, system.action_dim]
@@ -77,8 +79,29 @@ def test_the_memory_kept_variant_keeps_the_memory_in_s0():
     np.testing.assert_allclose(o[ff.obs_size:], ff.observe(system, dataclasses.replace(s, x=s.x_d)), rtol=1e-6)
 
 
+def test_the_commands_kept_variant_zeroes_only_the_integral_in_s0():
+    system = make_system("quadrotor")
+    v = get_variant("quadrotor", "se2xr_robust_ri")
+    system = robust.for_variant(system, v)
+    v, res = for_system(v, system), get_variant("quadrotor", "se2xr_robust_res")
+    assert v.zero_offset and "commands kept, no integral" in v.description
+    s = tracking.initial_state(system, jax.random.PRNGKey(4), v)
+    a = jnp.arange(s.memory.action.size, dtype=jnp.float32).reshape(s.memory.action.shape) / 10
+    s = dataclasses.replace(s, memory=dataclasses.replace(s.memory, integral=jnp.array([0.2, -0.1, 0.05]), action=a))
+    s0 = reference_state(system, res, s, keep_memory=True, zero_integral=True)
+    assert np.all(np.asarray(s0.memory.integral) == 0) and np.array_equal(np.asarray(s0.memory.action), np.asarray(a))
+    assert np.array_equal(np.asarray(s0.x), np.asarray(s.x_d))
+    n = v.obs_size // 2
+    o = np.asarray(v.observe(system, s))
+    np.testing.assert_allclose(o[n:], for_system(res, system).observe(system, s0), rtol=1e-6)
+    with pytest.raises(ValueError, match="zero_integral applies to a kept memory"):
+        zero_offset_variant(res, "bad", zero_integral=True)
+    assert symmetry.verify_variant(system, v, samples=24).passed
+
+
 @pytest.mark.parametrize("name,variant", [("astrobee", "se3_robust_zo"), ("quadrotor", "se2xr_robust_zo"),
-                                          ("astrobee", "se3_robust_zm"), ("astrobee", "se3_robust_rm")])
+                                          ("astrobee", "se3_robust_zm"), ("astrobee", "se3_robust_rm"),
+                                          ("quadrotor", "se2xr_robust_rm"), ("quadrotor", "se2xr_robust_ri")])
 def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name, variant):
     system, v, path = _policy(tmp_path, name, variant=variant)
     pol = load_policy(path, system)
@@ -91,7 +114,8 @@ def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name
     on = dataclasses.replace(s, x=s.x_d, memory=fresh)
     np.testing.assert_allclose(np.asarray(command(on)), u_d, rtol=1e-5, atol=1e-5)
     assert not np.allclose(np.asarray(command(s)), u_d, atol=1e-3)
-    # on the reference with an integral: u_d when s0 keeps the memory (_zm), the integral acts when it does not (_zo)
+    # on the reference with an integral: u_d when s0 keeps the memory (_zm, _rm), the integral acts when s0 has none
+    # (_zo, _ri)
     wound = dataclasses.replace(on, memory=dataclasses.replace(fresh, integral=jnp.array([0.3, -0.2, 0.1])))
     if v.name.endswith(("_zm", "_rm")):
         np.testing.assert_allclose(np.asarray(command(wound)), u_d, rtol=1e-5, atol=1e-5)
@@ -109,9 +133,14 @@ def test_a_file_whose_halves_are_normalised_differently_is_refused(tmp_path):
         load_policy(path, system)
 
 
-def test_the_tracker_core_commands_u_d_when_the_vehicle_is_on_its_reference(tmp_path):
-    system, _, path = _policy(tmp_path, "astrobee")
-    core = TrackerCore(system, load_policy(path, system).controller(system), RuntimeConfig(stale_timeout=0.2))
+@pytest.mark.parametrize("name,variant", [("astrobee", None), ("quadrotor", "se2xr_robust_ri")])
+def test_the_tracker_core_commands_u_d_when_the_vehicle_is_on_its_reference(tmp_path, name, variant):
+    _, v, path = _policy(tmp_path, name, variant=variant)
+    system = make_system(name)  # as the tracker node builds it: the policy brings its variant's section
+    ctrl = load_policy(path, system).controller(system)
+    core = TrackerCore(system, ctrl, RuntimeConfig(stale_timeout=0.2))
+    # the memory the core carries is the variant's (the quadrotor's _ri: the last 4 commands)
+    assert core._memory_template.action.size == dict(v.memory_fields)["a_prev"]
     traj = planned.planned_trajectory(system, seed=2, duration=3.0)
     assert core.set_reference(traj)[0]
     k = 10

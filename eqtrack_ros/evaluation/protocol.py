@@ -417,6 +417,7 @@ def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.
     v = policies[0].variant
     memory = None
     if v.robust:
+        system = robust.for_variant(system, v)  # the section the variant flies with (its memory, observation)
         memory = (lambda s: robust.memory_init(system, v, s), lambda s, u: robust.memory_update(system, v, s, u))
     ev = run(system, f"policy:{v.key}", command_for(system), params, labels, n, duration, seed,
              reference_file, initial_scale, memory=memory, plant=plant)

@@ -403,7 +403,7 @@ class TrackerCore:
         if not self.has_memory:
             return None
 
-        return envelope_problem(self.system, traj)
+        return envelope_problem(self.controller.system, traj)  # the policy's section (robust.for_variant)
 
     def _reference_to_profile(self, traj: ReferenceTrajectory) -> ReferenceTrajectory:
         """A reference of the vehicle's body frame -> the profile's (mounting): what the policy tracks."""

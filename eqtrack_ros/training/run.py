@@ -241,9 +241,9 @@ def run_profile_hash(system, variant) -> str:
     v = variant if isinstance(variant, Variant) else get_variant(system.name, variant)
     if v.robust:
         # lazy: imports jax (start-up time of this module)
-        from ..robust import section_hash
+        from ..robust import for_variant, section_hash
 
-        return f"{system.hash()}+robust:{section_hash(system)}"
+        return f"{system.hash()}+robust:{section_hash(for_variant(system, v))}"
     return system.hash()
 
 

@@ -86,3 +86,10 @@ robust:                        # robust training (docs/robust_training.md); not 
   initial:
     reference_yaw_rate: 2.2    # rad/s (nominal 0.6)
     reference_velocity: 2.0    # m/s (nominal 1.5)
+  variants:                    # changes to this section for one variant (robust.for_variant)
+    se2xr_robust_rm: &delayed  # the residual: trained with the realistic plant's kind of command delay (without
+      randomisation:           # it, a motor lag + one period of delay held an attitude limit cycle; 2026-12-24)
+        command_delay: [0.0, 1.5]      # control periods (the realistic plant: 1 period, 25 ms of motor lag)
+      memory:
+        action_history: 4      # the last 4 commands: with the delay, what is still pending (as Astrobee's)
+    se2xr_robust_ri: *delayed  # the same for the residual whose integral acts at zero error
