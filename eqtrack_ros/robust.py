@@ -18,6 +18,7 @@ The section (typed, unknown keys rejected; docs/robust_training.md):
         integral_limit: 2.0               # m s, bound on |z|
         previous_action: true
         action_history: 1                 # commands observed (a_prev = the last K, newest first); needs previous_action
+        integral_gate: 0.0                # m: the integral runs only while |r - r_d| <= gate (0: always; anti-windup)
       precision:                  # optional reward term for the settled error (training only; default off)
         weight: 0.0                       # w: the term is -w tanh(|r - r_d| / length), invariant under G
         length: 0.01                      # m: the error at which it reaches tanh(1) = 0.76 of w
@@ -50,7 +51,9 @@ u_{k-1})), and the period's actuator input is u_{k-d-1} on [0, phi dt), u_{k-d} 
 command_delay): the lag is solved exactly over the two pieces and the system is driven by the period's mean
 output, as without a delay. Pending commands are actuator-space quantities (Ψ_g shifts them as it shifts u).
 Memory update (after the command u at s):
-    z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) ),  a_prev+ = h(s, u)
+    z+ = clip_|.|<=L( exp(-lambda dt) z + dt (r - r_d) g ),  a_prev+ = h(s, u)
+    (g = 1, or with memory.integral_gate e_g > 0 g = [|r - r_d| <= e_g]: conditional integration, so the initial
+    offset's transient does not wind the integral up; |r - r_d| is invariant, so g is too)
     (history K > 1: a_prev+ = (h(s, u), a_prev[0], .., a_prev[K-2]): shifted, the oldest dropped; reset: K copies
     of h(s, u_d)).
 The norm bound (not a per-axis clip) keeps the update rotation-equivariant.
@@ -101,12 +104,14 @@ class Randomisation:
 
 @dataclass(frozen=True)
 class MemoryConfig:
-    """z+ = clip_|.|<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)); a_prev+ = h(s, u)."""
+    """z+ = clip_|.|<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d) g); a_prev+ = h(s, u); g = 1, or
+    [|r - r_d| <= integral_gate] when integral_gate > 0."""
 
     integral_leak: float = 0.5  # 1/s
     integral_limit: float = 2.0  # m s
     previous_action: bool = True
     action_history: int = 1  # K: the last K commands observed (newest first); 1 = a_prev alone
+    integral_gate: float = 0.0  # m: integrate only while |r - r_d| <= this (0: always)
 
 
 @dataclass(frozen=True)
@@ -177,6 +182,8 @@ def check_section(sec: RobustSection, system_cls, where: str) -> None:
         raise ConfigError(f"{where}.memory.integral_leak must be >= 0 (1/s), got {m.integral_leak!r}")
     if not (math.isfinite(m.integral_limit) and m.integral_limit > 0):
         raise ConfigError(f"{where}.memory.integral_limit must be > 0 (m s), got {m.integral_limit!r}")
+    if not (math.isfinite(m.integral_gate) and m.integral_gate >= 0):
+        raise ConfigError(f"{where}.memory.integral_gate must be >= 0 (m; 0 = off), got {m.integral_gate!r}")
     k = m.action_history
     if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= 16:
         raise ConfigError(f"{where}.memory.action_history must be an integer in [1, 16] (commands), got {k!r}")
@@ -252,12 +259,14 @@ def section_dict(system) -> dict:
 
 
 def section_hash(system) -> str:
-    """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history)
-    are left out while they are at their defaults, so the policies trained before they existed still load; so
+    """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history,
+    memory.integral_gate) are left out while they are at their defaults, so the policies trained before they existed still load; so
     are the per-variant changes (the section of for_variant(system, v) is hashed for v's files)."""
     d = section_dict(system)
     if int(d["memory"].get("action_history", 1)) == 1:
         d["memory"].pop("action_history", None)
+    if float(d["memory"].get("integral_gate", 0.0)) == 0.0:
+        d["memory"].pop("integral_gate", None)
     for key in ("rotor_drag", "command_delay"):
         if tuple(d["randomisation"].get(key, (0.0, 0.0))) == (0.0, 0.0):
             d["randomisation"].pop(key, None)
@@ -390,7 +399,10 @@ def memory_update(system, variant, s, u) -> Memory:
     """m+ from m at s after the (clipped) command u (module docstring)."""
     mem = section_of(system).memory
     decay = math.exp(-mem.integral_leak * system.dt)
-    z = decay * s.memory.integral + system.dt * (system.position(s.x) - system.position(s.x_d))
+    e = system.position(s.x) - system.position(s.x_d)
+    if mem.integral_gate > 0:  # conditional integration (anti-windup): only near the reference
+        e = jnp.where(jnp.linalg.norm(e) <= mem.integral_gate, e, jnp.zeros_like(e))
+    z = decay * s.memory.integral + system.dt * e
     n = jnp.linalg.norm(z)
     z = z * jnp.minimum(1.0, mem.integral_limit / jnp.maximum(n, 1e-12))
     k = action_history(system)
@@ -435,6 +447,9 @@ def memory_metadata(system) -> dict:
     }
     if int(mem.action_history) > 1:
         meta["action_history"] = int(mem.action_history)
+    if mem.integral_gate > 0:  # (files from before the key: neither the key nor this clause)
+        meta["rule"] = rule.replace("dt (r - r_d))", "dt (r - r_d) [|r - r_d| <= integral_gate])", 1)
+        meta["integral_gate"] = float(mem.integral_gate)
     return meta
 
 

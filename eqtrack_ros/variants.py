@@ -522,6 +522,8 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_
 # and has no integral.
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_res")], "se2xr_robust_ri",
                                     keep_memory=True, zero_integral=True))
+register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res")], "se3_robust_ri",
+                                    keep_memory=True, zero_integral=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.
 

@@ -331,6 +331,41 @@ def _with_memory(system, **changes):
     return type(system)(dataclasses.replace(system.profile, robust=sec))
 
 
+def test_integral_gate_integrates_only_near_the_reference_and_stays_invariant(tmp_path):
+    """memory.integral_gate e_g: z integrates r - r_d only while |r - r_d| <= e_g (conditional integration, so the
+    initial offset does not wind it up); off (0) it hashes and records as before the key existed; the file records
+    it and the randomised MDP with it still passes verify-symmetry."""
+    system = make_system("astrobee")
+    v = get_variant("astrobee", "se3_robust")
+    gated = _with_memory(system, integral_gate=0.02)
+    s = tracking.initial_state(system, jax.random.PRNGKey(2), v)
+    z = jnp.array([0.3, -0.1, 0.2])
+    decay = np.exp(-system.profile.robust.memory.integral_leak * system.dt)
+    for offset, integrates in [(jnp.array([0.01, -0.005, 0.0]), True), (jnp.array([0.03, 0.0, 0.0]), False)]:
+        near = dataclasses.replace(s, x=dataclasses.replace(s.x_d, r=s.x_d.r + offset),
+                                   memory=dataclasses.replace(s.memory, integral=z))
+        m = robust.memory_update(gated, v, near, s.u_d)
+        want = decay * z + (system.dt * offset if integrates else 0.0)
+        np.testing.assert_allclose(m.integral, want, rtol=1e-5, atol=1e-7)
+        ungated = robust.memory_update(system, v, near, s.u_d)  # the default integrates at any error
+        np.testing.assert_allclose(ungated.integral, decay * z + system.dt * offset, rtol=1e-5, atol=1e-7)
+    assert robust.section_hash(_with_memory(system, integral_gate=0.0)) == robust.section_hash(system)
+    assert robust.section_hash(gated) != robust.section_hash(system)
+    meta, plain = robust.memory_metadata(gated), robust.memory_metadata(system)
+    assert meta["integral_gate"] == 0.02 and "integral_gate" not in plain
+    assert "[|r - r_d| <= integral_gate]" in meta["rule"] and meta["rule"] != plain["rule"]
+    assert symmetry.verify_variant(gated, variants.for_system(v, gated), samples=16).passed
+    import yaml
+
+    from eqtrack_ros.systems import PROFILE_DIR
+
+    data = yaml.safe_load((PROFILE_DIR / "astrobee.yaml").read_text())
+    data["robust"]["memory"]["integral_gate"] = -0.01
+    (tmp_path / "a.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError, match="integral_gate must be >= 0"):
+        make_system("astrobee", tmp_path / "a.yaml")
+
+
 def test_action_history_shifts_the_last_k_commands_and_the_layout_follows_the_profile():
     """memory.action_history K: a_prev is the last K normalised commands, newest first (reset: K copies of
     h(s, u_d)); the variant's layout, the policy file's memory record and the section hash follow the profile,

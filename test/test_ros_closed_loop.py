@@ -23,9 +23,11 @@ MARGIN = 1.5
 # 2026-12-22: quadrotor se2xr_robust seed 3, trained with wind σ 0.5 N (se2xr: 3.61 / 0.277); Astrobee
 # se3_robust_zm seed 5 (the command history; se3_robust seed 2 was 6.91 / 1.08: the zero-offset actor settles on
 # the reference, its transient is slower); 2026-12-24: Astrobee se3_robust_rm seed 6 (the residual on the geometric
-# controller; se3_robust_zm seed 5 was 7.66 / 0.00625)
+# controller; se3_robust_zm seed 5 was 7.66 / 0.00625); Astrobee se3_robust_ri seed 6 (the residual whose integral
+# acts at zero error; se3_robust_rm seed 6 was 7.02 / 0.00313: in a 30 s flight the integral is still unwinding
+# the initial offset's transient, docs/robust_training.md)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
-                        "astrobee": {"rms": 7.02, "rms_settled": 0.00313},
+                        "astrobee": {"rms": 7.18, "rms_settled": 0.305},
                         "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
