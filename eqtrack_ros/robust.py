@@ -260,8 +260,9 @@ def section_dict(system) -> dict:
 
 def section_hash(system) -> str:
     """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history,
-    memory.integral_gate) are left out while they are at their defaults, so the policies trained before they existed still load; so
-    are the per-variant changes (the section of for_variant(system, v) is hashed for v's files)."""
+    memory.integral_gate) are left out while they are at their defaults, so the policies trained before they
+    existed still load; so are the per-variant changes (the section of for_variant(system, v) is hashed for v's
+    files)."""
     d = section_dict(system)
     if int(d["memory"].get("action_history", 1)) == 1:
         d["memory"].pop("action_history", None)
@@ -431,15 +432,19 @@ def memory_layout(system) -> tuple[tuple[str, int], ...]:
 def memory_metadata(system) -> dict:
     """What the policy file records about the memory (checked against the running profile at load)."""
     mem = section_of(system).memory
-    rule = ("z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)) (world frame, observed R^T z); "
-            "a_prev+ = h(s, u) (normalised command); reset: z = 0, a_prev = h(s, u_d)")
-    if int(mem.action_history) > 1:  # (a file from before the key existed has neither the key nor this rule)
-        rule = ("z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d)) (world frame, observed "
-                "R^T z); a_prev+ = (h(s, u), a_prev[:-1 command]) (the last action_history normalised commands, "
-                "newest first); reset: z = 0, a_prev = h(s, u_d) action_history times")
+    # the loader compares the rule exactly: each clause is added only when its key is off its default, so the
+    # files trained before a key existed record (and match) the text of then
+    gate = " [|r - r_d| <= integral_gate]" if mem.integral_gate > 0 else ""
+    z_rule = (f"z+ = clip_norm<=integral_limit(exp(-integral_leak dt) z + dt (r - r_d){gate}) (world frame, "
+              "observed R^T z); ")
+    if int(mem.action_history) > 1:
+        a_rule = ("a_prev+ = (h(s, u), a_prev[:-1 command]) (the last action_history normalised commands, newest "
+                  "first); reset: z = 0, a_prev = h(s, u_d) action_history times")
+    else:
+        a_rule = "a_prev+ = h(s, u) (normalised command); reset: z = 0, a_prev = h(s, u_d)"
     meta = {
         "fields": [[n, k] for n, k in memory_layout(system)],
-        "rule": rule,
+        "rule": z_rule + a_rule,
         "integral_leak": float(mem.integral_leak),
         "integral_limit": float(mem.integral_limit),
         "previous_action": bool(mem.previous_action),
@@ -447,8 +452,7 @@ def memory_metadata(system) -> dict:
     }
     if int(mem.action_history) > 1:
         meta["action_history"] = int(mem.action_history)
-    if mem.integral_gate > 0:  # (files from before the key: neither the key nor this clause)
-        meta["rule"] = rule.replace("dt (r - r_d))", "dt (r - r_d) [|r - r_d| <= integral_gate])", 1)
+    if mem.integral_gate > 0:
         meta["integral_gate"] = float(mem.integral_gate)
     return meta
 
