@@ -46,3 +46,38 @@ def test_stop_process_prints_a_hung_processs_stacks_before_killing_it(tmp_path):
         assert stop_process(proc, timeout=0.5) == -signal.SIGKILL
     text = log.read_text()
     assert "stuck_in_shutdown" in text and ("Current thread" in text or "Thread 0x" in text), text
+
+
+def test_an_interrupt_that_escapes_main_exits_0_after_its_cleanup():
+    """The race of CI's flaky `replay --loop` SIGINT: rclpy's C handler invalidates the context, so a publish raises,
+    and Python's SIGINT handler raises KeyboardInterrupt at the first bytecode of the `with` block's __exit__ (here
+    an __exit__ that raises it, as the signal did), outside what interrupted_by_signal_is_done can catch."""
+    import pytest
+
+    class _SignalArrivesInExit:
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            raise KeyboardInterrupt
+
+    cleaned = []
+
+    @process.interrupt_exits_0
+    def main():
+        try:
+            with _SignalArrivesInExit():
+                raise RuntimeError("Failed to publish: publisher's context is invalid")
+        finally:
+            cleaned.append(True)
+        return 1  # not reached
+
+    assert main() == 0 and cleaned == [True]
+
+    @process.interrupt_exits_0
+    def fails():
+        raise RuntimeError("a real error")
+
+    with pytest.raises(RuntimeError, match="a real error"):  # everything else still propagates
+        fails()
+    assert process.interrupt_exits_0(lambda: 3)() == 3

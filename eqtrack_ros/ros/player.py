@@ -22,7 +22,7 @@ from dataclasses import replace
 from ..bags.reader import BagError, open_bag
 from ..interface import CLOCK
 from .recorder import get_message
-from .process import interrupted_by_signal_is_done, low_timer_slack
+from .process import interrupt_exits_0, interrupted_by_signal_is_done, low_timer_slack
 
 CLOCK_TOPIC = CLOCK[0]
 
@@ -165,6 +165,7 @@ def wait_for_subscribers(node, topics, timeout: float) -> list[str]:
         time.sleep(0.05)
 
 
+@interrupt_exits_0
 def main(argv=None) -> int:
     # lazy: keeps this module importable without ROS
     import rclpy

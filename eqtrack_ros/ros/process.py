@@ -6,6 +6,7 @@ import importlib.abc
 import importlib.util
 import os
 import faulthandler
+import functools
 import signal
 import sys
 import warnings
@@ -220,6 +221,25 @@ def interrupted_by_signal_is_done():
             raise
 
 
+def interrupt_exits_0(main):
+    """Decorates a process's main(): a KeyboardInterrupt that escapes it returns 0 (the signal ended it).
+
+    interrupted_by_signal_is_done covers the block it wraps, but not the whole race: on SIGINT rclpy's C
+    handler shuts the context down at once, so the call in progress (a publish) raises "context is invalid",
+    and Python's own handler raises KeyboardInterrupt only at the next bytecode, which can be the first one of
+    the `with` block's __exit__ while it handles that error. Then KeyboardInterrupt leaves the block; the
+    `finally` clauses inside main() still run (node destroyed, rclpy shut down) and this returns 0.
+    """
+    @functools.wraps(main)
+    def wrapped(*args, **kwargs):
+        try:
+            return main(*args, **kwargs)
+        except KeyboardInterrupt:
+            return 0
+
+    return wrapped
+
+
 def ros_arguments_error(exc) -> str:
     """rcl's message for arguments it could not parse, without the C source locations it appends."""
     text = str(exc).replace("failed to initialize rcl: ", "")
@@ -326,6 +346,7 @@ def _exit_after_startup_error(built):
         os._exit(2)
 
 
+@interrupt_exits_0
 def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_errors=(Exception,),
               parameters=None, executor: str = "lean",
               uses_jax: bool = True) -> int:
