@@ -8,8 +8,11 @@
 #     gradient steps per sample;
 #   * gamma 0.99 (a 2-5 s horizon is enough to track), lr 1e-3 decaying linearly to 1e-4;
 #   * no value clipping (with returns of O(10-100) it stalled the critic), rewards x 0.1,
-#     running mean/std observation normalisation (identical for every variant, exported with the policy),
 #     truncation bootstrapped from V(obs_final);
+#   * raw observations (normalize_observations: false; 2026-12-25): the particle's are metres and m/s of
+#     order 1 already, and with running mean/std normalisation the full reduction's transient stayed 1.13x
+#     the optimal-control bound (tr3xr3 seeds 0-3: 8.15 cm normalised, 7.73 cm raw; BENCHMARKS.md,
+#     "Particle: how low can the position RMS go?"). Astrobee and the quadrotor keep normalisation.
 #   * 3x64 actor and critic for every system (the paper's 6x128 for rigid bodies is ~6x the compute
 #     per step on CPU; bench/train_throughput.py times both).
 # return_threshold: ~60 % of the converged full-reduction return (~335; a PD law scores ~340).
@@ -34,6 +37,6 @@ init_log_std: -0.5
 obs_clip: 10.0
 reward_scale: 0.1
 return_threshold: 200.0
-normalize_observations: true
+normalize_observations: false
 bootstrap_truncation: true
 clip_value: false
