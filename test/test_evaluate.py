@@ -414,6 +414,28 @@ def test_particle_lower_bound_is_below_every_controller():
     assert bound <= longer <= bound * 1.001
 
 
+def test_particle_reward_optimum_beats_every_controller_on_the_training_objective():
+    """evaluation/bounds.py: the open-loop optimum of the training MDP's discounted return, started from the
+    position-optimal commands or from the pd controller's, has a lower cost than pd and than its start; the pd
+    controller flown there has evaluate's own position RMS (same references, x_0 and dynamics)."""
+    import pytest
+    from eqtrack_ros.evaluation.bounds import particle_reward_optimum
+    from eqtrack_ros.controllers import make_controller
+
+    n, horizon = 3, 5.0
+    system = make_system("particle")
+    pd = make_controller(system, "pd")
+    flown = protocol.evaluate_controller(pd, n, horizon, 0).aggregate()["position_cm"]["mean"]
+    for start in (None, "pd"):
+        r = particle_reward_optimum(n, 0, horizon, horizon, commands={"pd": pd.command}, maxiter=60, start_from=start)
+        assert r["optimum"]["objective"] < r["start"]["objective"]
+        assert r["optimum"]["objective"] < r["controllers"]["pd"]["objective"]
+        assert r["controllers"]["pd"]["position_cm"] == pytest.approx(flown, rel=1e-4)
+    assert r["start"]["objective"] == pytest.approx(r["controllers"]["pd"]["objective"], rel=1e-6)
+    with pytest.raises(ValueError, match="start_from"):
+        particle_reward_optimum(n, 0, horizon, horizon, commands={"pd": pd.command}, maxiter=1, start_from="lqr")
+
+
 def test_report_records_each_seeds_evaluation_in_its_policy_file(tmp_path):
     """eqtrack report writes every evaluated seed's own RMS values (and the protocol) into its policy file's
     `evaluation` field, the default copy of a seed included; the files still load."""

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from ..systems import make_system
+from ..tracking import TrackingState, reward
 from .protocol import initial_states, make_references
 
 
@@ -71,3 +72,122 @@ def particle_position_bound(n: int = 20, seed: int = 0, duration: float = 100.0,
                 raise AssertionError(f"bound model disagrees with system.step: {flown} vs {cost}")
     return {"position_cm": 100.0 * float(np.sqrt(total / (n * T))), "trajectories": n, "seed": seed,
             "duration_s": duration, "horizon_s": K * dt, "initial_scale": initial_scale, "u_max": u_max}
+
+
+def _particle_problem(n: int, seed: int, duration: float, horizon: float, initial_scale: float):
+    """The evaluation's references sampled over the horizon and its initial states (shared by both bounds)."""
+    system = make_system("particle")
+    refs, duration, _ = make_references(system, n, seed, duration)
+    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
+    x0 = initial_states(system, x_d0, seed, initial_scale)
+    T, K = int(round(duration / system.dt)), min(int(round(horizon / system.dt)), int(round(duration / system.dt)))
+    times = jnp.arange(K, dtype=jnp.float32) * system.dt
+    x_d, u_d = jax.vmap(lambda r: jax.vmap(r.sample)(times))(refs)  # (n, K, ...)
+    return system, x0, x_d, u_d, T, K, duration
+
+
+def _discounted_objective(system, gamma: float):
+    """(x0, x_d (K), u_d (K), u (K)) -> (Σ_k γ^k [J_X(x_k, x_d,k) + J_U(u_k, u_d,k)], Σ_k |r_k - r_d,k|²):
+    the training MDP's return (tracking.reward, negated) from x0 under the commands u, over K periods."""
+    def objective(x0, x_d, u_d, u):
+        def body(carry, inp):
+            x, w = carry
+            xd, ud, uk, k = inp
+            cost = -reward(system, TrackingState(x=x, x_d=xd, u_d=ud, t=k), uk)
+            sq = jnp.sum((x.r - xd.r) ** 2)
+            return (system.step(x, uk), w * gamma), (w * cost, sq)
+
+        K = u.shape[0]
+        _, (costs, sq) = jax.lax.scan(body, (x0, jnp.float32(1.0)), (x_d, u_d, u, jnp.arange(K, dtype=jnp.int32)))
+        return jnp.sum(costs), jnp.sum(sq)
+
+    return objective
+
+
+def particle_reward_optimum(n: int = 20, seed: int = 0, duration: float = 100.0, horizon: float = 20.0,
+                            gamma: float = 0.99, initial_scale: float = 1.0, commands=None,
+                            maxiter: int = 3000, start_from: str | None = None) -> dict:
+    """The best the training objective itself asks for, on evaluate's references and initial states.
+
+    Per trajectory, the open-loop problem  min_u Σ_{k<K} γ^k [J_X(x_k, x_d(t_k)) + J_U(u_k, u_d(t_k))]  with the
+    particle's own step and force limit (L-BFGS-B on the stacked commands, jax gradients), started from the
+    per-axis position-optimal commands of particle_position_bound (or, `start_from` NAME, the commands that
+    `commands[NAME]` flies: a second start tells a local optimum from the optimum). It knows the whole reference ahead, so its
+    return bounds any controller's from the same x_0; with exponential discounting the plan is time-consistent
+    (re-planned from any later state it continues the same way), so its trajectory is what an optimal policy of
+    the training MDP would fly given the reference's future. `position_cm` is its position RMS aggregated like
+    particle_position_bound (samples up to the horizon, over n·T). The objective is non-convex (the tanh bonus of
+    α), so the solver's answer is a local optimum: `objective` must come out below every closed-loop controller's
+    (`commands`: {name: command(s) -> u}, each flown over the same horizon and reported alike).
+    """
+    # lazy: scipy is slow to import; only this function needs it
+    from scipy.optimize import minimize
+
+    system, x0, x_d, u_d, T, K, duration = _particle_problem(n, seed, duration, horizon, initial_scale)
+    lo, hi = np.asarray(system.u_lower, np.float64), np.asarray(system.u_upper, np.float64)
+
+    def fly(command):  # as evaluate flies it (float32): the commands u_k, (n, K, 3)
+        def one(x0_i, xd_i, ud_i):
+            def body(x, inp):
+                xd, ud, k = inp
+                u = command(TrackingState(x=x, x_d=xd, u_d=ud, t=k))
+                return system.step(x, u), u
+            return jax.lax.scan(body, x0_i, (xd_i, ud_i, jnp.arange(K, dtype=jnp.int32)))[1]
+        return np.asarray(jax.jit(jax.vmap(one))(x0, x_d, u_d), np.float64)
+
+    flown = {name: fly(c) for name, c in (commands or {}).items()}
+    # start: the per-axis position-optimal commands (the first bound's solution), the last period's u_d + 1e-3
+    # (off u_d, where |u - u_d| has no gradient)
+    r0, v0 = np.asarray(x0.r, np.float64), np.asarray(x0.v, np.float64)
+    r_d = np.asarray(x_d.r, np.float64)
+    m = system.profile.physical.mass
+    start = np.asarray(u_d, np.float64) + 1e-3
+    for i in range(n):
+        for a in range(3):
+            start[i, :K - 1, a] = axis_minimum(r0[i, a], v0[i, a], r_d[i, :, a], system.dt, m, hi[a])[1]
+    if start_from is not None:
+        if start_from not in flown:
+            raise ValueError(f"start_from {start_from!r} is not one of the commands {sorted(flown)}")
+        start = flown[start_from]
+    shape = start.shape
+
+    # the objective in float64: in float32 its changes along a line search drown in rounding (L-BFGS-B stops
+    # "ABNORMAL" within a few iterations)
+    with jax.enable_x64(True):
+        as64 = lambda tree: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), tree)  # noqa: E731
+        x0_, x_d_, u_d_ = as64(x0), as64(x_d), as64(u_d)
+        objective = jax.vmap(_discounted_objective(system, gamma))
+        batched = jax.jit(lambda u: objective(x0_, x_d_, u_d_, u))
+        value_and_grad = jax.jit(jax.value_and_grad(lambda u: jnp.sum(objective(x0_, x_d_, u_d_, u)[0])))
+        jitter = np.random.default_rng(0)
+
+        def fun(flat):
+            u = flat.reshape(shape)
+            for scale in (0.0, 1e-9, 1e-7, 1e-5):
+                # |y| has no gradient at y = 0 (nan through the whole scan), where an exact tracking optimum
+                # sits; there the gradient of a point 1e-9..1e-5 N away stands for it, the value is u's own
+                du = scale * jitter.standard_normal(shape) if scale else 0.0
+                v_du, g = value_and_grad(jnp.asarray(np.clip(u + du, lo, hi)))
+                v = v_du if not scale else value_and_grad(jnp.asarray(u))[0]
+                g = np.asarray(g, np.float64).ravel()
+                if np.all(np.isfinite(g)):
+                    break
+            if not (np.isfinite(float(v)) and np.all(np.isfinite(g))):
+                raise FloatingPointError("particle_reward_optimum: non-finite objective or gradient")
+            return float(v), g
+
+        bounds = list(zip(np.broadcast_to(lo, shape).ravel(), np.broadcast_to(hi, shape).ravel()))
+        sol = minimize(fun, start.ravel(), jac=True, method="L-BFGS-B", bounds=bounds,
+                       options={"maxiter": maxiter, "maxfun": 2 * maxiter, "ftol": 0.0, "gtol": 0.0})
+
+        def summary(u):
+            cost, sq = batched(jnp.asarray(u))
+            return {"objective": float(jnp.mean(cost)),
+                    "position_cm": 100.0 * float(np.sqrt(float(jnp.sum(sq)) / (n * T)))}
+
+        out = {"optimum": summary(sol.x.reshape(shape)), "start": summary(start),
+               "solver": {"iterations": int(sol.nit), "converged": bool(sol.success), "message": str(sol.message)},
+               "controllers": {name: summary(u) for name, u in flown.items()},
+               "trajectories": n, "seed": seed, "duration_s": duration, "horizon_s": K * system.dt, "gamma": gamma,
+               "initial_scale": initial_scale}
+    return out
