@@ -25,16 +25,18 @@ MARGIN = 1.5
 # the reference, its transient is slower); 2026-12-24: Astrobee se3_robust_rm seed 6 (the residual on the geometric
 # controller; se3_robust_zm seed 5 was 7.66 / 0.00625); Astrobee se3_robust_ri seed 6 (the residual whose integral
 # acts at zero error; se3_robust_rm seed 6 was 7.02 / 0.00313: in a 30 s flight the integral is still unwinding
-# the initial offset's transient, docs/robust_training.md)
-MEASURED_POSITION_CM = {"particle": {"rms": 5.34, "rms_settled": 0.189},
+# the initial offset's transient, docs/robust_training.md); 2026-12-25: particle tr3xr3 seed 9 (trained on raw
+# observations; the normalised tr3xr3 seed 1 was 5.34 / 0.189)
+MEASURED_POSITION_CM = {"particle": {"rms": 5.17, "rms_settled": 0.0519},
                         "astrobee": {"rms": 7.18, "rms_settled": 0.305},
                         "quadrotor": {"rms": 4.09, "rms_settled": 0.663}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
 SYSTEMS = list(MEASURED_POSITION_CM)
-# measured position RMS [cm] of the shipped particle policy on test_reference_file_flight's circle
-REFERENCE_FILE_POSITION_CM = {"rms": 7.57, "rms_settled": 0.188}
+# measured position RMS [cm] of the shipped particle policy on test_reference_file_flight's circle (2026-12-25,
+# tr3xr3 seed 9; seed 1 on normalised observations: 7.57 / 0.188)
+REFERENCE_FILE_POSITION_CM = {"rms": 7.65, "rms_settled": 0.0536}
 
 
 @pytest.fixture(scope="module")

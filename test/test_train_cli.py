@@ -312,8 +312,10 @@ def test_unnormalised_training_exports_raw_observation_policy(tmp_path, monkeypa
     trained = np.asarray(mlp(jnp, actor, jnp.asarray(obs), c.activation))  # training's norm() is the identity
     np.testing.assert_allclose(p.act_numpy(obs), trained, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(np.asarray(jax.vmap(p.mean_action)(obs)), trained, rtol=1e-5, atol=1e-6)
-    # with normalisation on, the export is running_mean_std with the config's clip (unchanged)
-    assert ppo.policy_normalisation(tiny_config()) == {"normalisation": "running_mean_std", "obs_clip": 10.0}
+    # with normalisation on (Astrobee and quadrotor recipes; the particle trains on raw observations), the export
+    # is running_mean_std with the config's clip
+    assert ppo.policy_normalisation(tiny_config(normalize_observations=True)) == {"normalisation": "running_mean_std",
+                                                                            "obs_clip": 10.0}
 
 
 def test_skip_done_resumes_an_interrupted_variant(tmp_path, capsys):
