@@ -255,7 +255,7 @@ def _goals(results) -> list[str]:
             b = particle_position_bound(by["tr3xr3"]["summary"]["trajectories"], proto.get("reference_seed", 0),
                                         proto["duration_s"], horizon=10.0, initial_scale=scale)
             ini = system.profile.initial
-            factor = f"{r / b['position_cm']:.2f}× it" if _finite(r) else f"{NON_FINITE}, not comparable with it"
+            factor = f"{r / b['position_cm']:.3f}× it" if _finite(r) else f"{NON_FINITE}, not comparable with it"
             lines.append(f"  The exact optimal-control lower bound for these references and initial states "
                          f"(|u_i| ≤ {b['u_max']:g} N; eqtrack_ros/evaluation/bounds.py) is {b['position_cm']:.2f} cm: no controller "
                          f"can do better under this protocol, and `tr3xr3` is {factor}. The initial "
