@@ -1,4 +1,5 @@
-"""Lower bound on the particle's position RMS under `eqtrack evaluate`'s protocol (issue 4's goal).
+"""Lower bound on the particle's position RMS under `eqtrack evaluate`'s protocol (issue 4's goal), and the
+training objective's own optimum there (issue 15 §5).
 
 For the references and initial states `eqtrack evaluate --system particle` uses (same n, seed, initial
 scale), solve per trajectory and axis the exact optimal-control problem over the first `horizon` s:
@@ -11,6 +12,10 @@ is box-constrained linear least squares (scipy's lsq_linear). No controller that
 do better on those samples, and samples after the horizon add >= 0, so sqrt(sum of minima / (N T))
 lower-bounds the position RMS of ANY controller, aggregated like Table I (one RMS over all trajectories'
 samples, protocol.py). The horizon is long enough once the bound stops growing with it.
+
+particle_reward_optimum asks what the training objective itself is best at on the same samples: the MDP's
+discounted return maximised over the commands (with the reference known), its plan's position RMS, and every
+given controller's return beside it (bench/particle_bound.py --reward-optimum).
 """
 
 from __future__ import annotations
@@ -37,24 +42,31 @@ def axis_minimum(r0: float, v0: float, r_d: np.ndarray, dt: float, m: float, u_m
     return float((r0 - r_d[0]) ** 2 + 2.0 * sol.cost), sol.x
 
 
+def _particle_problem(n: int, seed: int, duration: float, horizon: float, initial_scale: float):
+    """The evaluation's references sampled over the horizon and its initial states (shared by both bounds)."""
+    system = make_system("particle")
+    refs, duration, _ = make_references(system, n, seed, duration)
+    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
+    x0 = initial_states(system, x_d0, seed, initial_scale)
+    T, K = int(round(duration / system.dt)), min(int(round(horizon / system.dt)), int(round(duration / system.dt)))
+    times = jnp.arange(K, dtype=jnp.float32) * system.dt
+    x_d, u_d = jax.vmap(lambda r: jax.vmap(r.sample)(times))(refs)  # (n, K, ...)
+    return system, x0, x_d, u_d, T, K, duration
+
+
 def particle_position_bound(n: int = 20, seed: int = 0, duration: float = 100.0, horizon: float = 10.0,
                             initial_scale: float = 1.0, check: bool = True) -> dict:
     """{'position_cm': bound, ...protocol}: the lower bound above for evaluate's n references and x_0.
 
     check: fly the first trajectory's optimal commands through system.step and require the same cost
     (the bound's model is the system's own dynamics, not a copy that could drift from it)."""
-    system = make_system("particle")
+    system, x0, x_d, _, T, K, duration = _particle_problem(n, seed, duration, horizon, initial_scale)
     dt, m = system.dt, system.profile.physical.mass
     lo, hi = np.asarray(system.u_lower, np.float64), np.asarray(system.u_upper, np.float64)
     if not (np.allclose(lo, -hi) and np.allclose(hi, hi[0])):
         raise ValueError("the bound assumes symmetric, equal per-axis force limits")
     u_max = float(hi[0])
-    refs, duration, _ = make_references(system, n, seed, duration)
-    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
-    x0 = initial_states(system, x_d0, seed, initial_scale)
-    T, K = int(round(duration / dt)), min(int(round(horizon / dt)), int(round(duration / dt)))
-    times = jnp.arange(K, dtype=jnp.float32) * dt
-    r_d_all = np.asarray(jax.vmap(lambda r: jax.vmap(r.sample)(times)[0].r)(refs), np.float64)  # (n, K, 3)
+    r_d_all = np.asarray(x_d.r, np.float64)  # (n, K, 3)
     total = 0.0
     for i in range(n):
         r0, v0 = np.asarray(x0.r[i], np.float64), np.asarray(x0.v[i], np.float64)
@@ -74,18 +86,6 @@ def particle_position_bound(n: int = 20, seed: int = 0, duration: float = 100.0,
             "duration_s": duration, "horizon_s": K * dt, "initial_scale": initial_scale, "u_max": u_max}
 
 
-def _particle_problem(n: int, seed: int, duration: float, horizon: float, initial_scale: float):
-    """The evaluation's references sampled over the horizon and its initial states (shared by both bounds)."""
-    system = make_system("particle")
-    refs, duration, _ = make_references(system, n, seed, duration)
-    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
-    x0 = initial_states(system, x_d0, seed, initial_scale)
-    T, K = int(round(duration / system.dt)), min(int(round(horizon / system.dt)), int(round(duration / system.dt)))
-    times = jnp.arange(K, dtype=jnp.float32) * system.dt
-    x_d, u_d = jax.vmap(lambda r: jax.vmap(r.sample)(times))(refs)  # (n, K, ...)
-    return system, x0, x_d, u_d, T, K, duration
-
-
 def _discounted_objective(system, gamma: float):
     """(x0, x_d (K), u_d (K), u (K)) -> (Σ_k γ^k [J_X(x_k, x_d,k) + J_U(u_k, u_d,k)], Σ_k |r_k - r_d,k|²):
     the training MDP's return (tracking.reward, negated) from x0 under the commands u, over K periods."""
@@ -98,7 +98,8 @@ def _discounted_objective(system, gamma: float):
             return (system.step(x, uk), w * gamma), (w * cost, sq)
 
         K = u.shape[0]
-        _, (costs, sq) = jax.lax.scan(body, (x0, jnp.float32(1.0)), (x_d, u_d, u, jnp.arange(K, dtype=jnp.int32)))
+        w0 = jnp.ones((), jnp.result_type(x0.r))  # γ^0, in the objective's dtype (float64 for the solver)
+        _, (costs, sq) = jax.lax.scan(body, (x0, w0), (x_d, u_d, u, jnp.arange(K, dtype=jnp.int32)))
         return jnp.sum(costs), jnp.sum(sq)
 
     return objective
@@ -110,15 +111,16 @@ def particle_reward_optimum(n: int = 20, seed: int = 0, duration: float = 100.0,
     """The best the training objective itself asks for, on evaluate's references and initial states.
 
     Per trajectory, the open-loop problem  min_u Σ_{k<K} γ^k [J_X(x_k, x_d(t_k)) + J_U(u_k, u_d(t_k))]  with the
-    particle's own step and force limit (L-BFGS-B on the stacked commands, jax gradients), started from the
-    per-axis position-optimal commands of particle_position_bound (or, `start_from` NAME, the commands that
-    `commands[NAME]` flies: a second start tells a local optimum from the optimum). It knows the whole reference ahead, so its
-    return bounds any controller's from the same x_0; with exponential discounting the plan is time-consistent
-    (re-planned from any later state it continues the same way), so its trajectory is what an optimal policy of
-    the training MDP would fly given the reference's future. `position_cm` is its position RMS aggregated like
-    particle_position_bound (samples up to the horizon, over n·T). The objective is non-convex (the tanh bonus of
-    α), so the solver's answer is a local optimum: `objective` must come out below every closed-loop controller's
-    (`commands`: {name: command(s) -> u}, each flown over the same horizon and reported alike).
+    particle's own step and force limit (L-BFGS-B in float64 on the stacked commands, jax gradients), started from
+    the per-axis position-optimal commands of particle_position_bound, or with `start_from` NAME from the commands
+    that `commands[NAME]` flies (two starts show how far apart the local optima lie). The exact optimum knows the
+    whole reference ahead, so its return bounds any controller's from the same x_0; with exponential discounting the
+    plan is time-consistent (re-planned from any later state it continues the same way), so its trajectory is what
+    an optimal policy of the training MDP would fly given the reference's future. `position_cm` is a plan's
+    position RMS aggregated like particle_position_bound (samples up to the horizon, over n·T). The objective is
+    non-convex (the tanh bonus of α), so the solver returns a local optimum, whose objective should still come out
+    below every closed-loop controller's (`commands`: {name: command(s) -> u}, each flown as evaluate flies it over
+    the same horizon and reported alike; the test checks it for pd).
     """
     # lazy: scipy is slow to import; only this function needs it
     from scipy.optimize import minimize
