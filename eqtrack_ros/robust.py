@@ -258,19 +258,23 @@ def section_dict(system) -> dict:
     return d
 
 
+# keys added to the section after policies were shipped: (part, its dataclass, key); left out of the hash while
+# at the dataclass default (section_hash), so the files trained before them still load
+_ADDED_LATER = (("memory", MemoryConfig, "action_history"), ("memory", MemoryConfig, "integral_gate"),
+                ("randomisation", Randomisation, "rotor_drag"), ("randomisation", Randomisation, "command_delay"))
+
+
 def section_hash(system) -> str:
     """Hash of the robust section. Terms added later (rotor_drag, command_delay, precision, memory.action_history,
     memory.integral_gate) are left out while they are at their defaults, so the policies trained before they
     existed still load; so are the per-variant changes (the section of for_variant(system, v) is hashed for v's
     files)."""
     d = section_dict(system)
-    if int(d["memory"].get("action_history", 1)) == 1:
-        d["memory"].pop("action_history", None)
-    if float(d["memory"].get("integral_gate", 0.0)) == 0.0:
-        d["memory"].pop("integral_gate", None)
-    for key in ("rotor_drag", "command_delay"):
-        if tuple(d["randomisation"].get(key, (0.0, 0.0))) == (0.0, 0.0):
-            d["randomisation"].pop(key, None)
+    for part, cls, key in _ADDED_LATER:
+        default = getattr(cls, key)
+        value = d[part].get(key, default)
+        if (tuple(value) == tuple(default)) if isinstance(default, tuple) else value == default:
+            d[part].pop(key, None)
     if float(d.get("precision", {}).get("weight", 0.0)) == 0.0:
         d.pop("precision", None)
     return config.stable_hash(d)
