@@ -205,8 +205,10 @@ def interrupted_by_signal_is_done():
     """Ends the block quietly when SIGINT/SIGTERM ended it, re-raises everything else.
 
     rclpy's signal handler shuts the context down while the process may be in any rclpy call (an executor
-    spin, a publish): that call then raises ExternalShutdownException, KeyboardInterrupt or an rclpy error
-    saying the context is invalid. With the context gone, any of them is the interruption, not a failure.
+    spin, a publish): that call then raises ExternalShutdownException or an rclpy error saying the context is
+    invalid. With the context gone, either is the interruption, not a failure. The KeyboardInterrupt that
+    Python raises for SIGINT can land anywhere, this block's own exit included, so it is left to the process's
+    main() (interrupt_exits_0), the one place that ends it.
     """
     # lazy: rclpy only once a node starts (ROS-free callers, --help)
     import rclpy
@@ -214,7 +216,7 @@ def interrupted_by_signal_is_done():
 
     try:
         yield
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     except Exception:
         if rclpy.ok():
@@ -224,11 +226,11 @@ def interrupted_by_signal_is_done():
 def interrupt_exits_0(main):
     """Decorates a process's main(): a KeyboardInterrupt that escapes it returns 0 (the signal ended it).
 
-    interrupted_by_signal_is_done covers the block it wraps, but not the whole race: on SIGINT rclpy's C
-    handler shuts the context down at once, so the call in progress (a publish) raises "context is invalid",
-    and Python's own handler raises KeyboardInterrupt only at the next bytecode, which can be the first one of
-    the `with` block's __exit__ while it handles that error. Then KeyboardInterrupt leaves the block; the
-    `finally` clauses inside main() still run (node destroyed, rclpy shut down) and this returns 0.
+    On SIGINT rclpy's C handler shuts the context down at once, so the call in progress (a publish) raises
+    "context is invalid" (interrupted_by_signal_is_done ends the block on that), and Python's own handler raises
+    KeyboardInterrupt only at the next bytecode, which can be anywhere, the first one of that block's __exit__
+    included. So no block inside main() can be sure to catch it; it leaves main() through its `finally` clauses
+    (node destroyed, rclpy shut down) and this returns 0.
     """
     @functools.wraps(main)
     def wrapped(*args, **kwargs):
@@ -357,7 +359,7 @@ def run_nodes(prog: str, build, args=None, *, until=None, finish=None, startup_e
     (recording_nodes) destroyed, rclpy
     shut down, and the process exits with code 2 at once (os._exit: nothing is running that interpreter exit
     would finalise, and DDS teardown there is where processes are known to hang). Spins them on
-    make_executor(default=executor) until SIGINT/SIGTERM (exit 0, see interrupted_by_signal_is_done), or until the future
+    make_executor(default=executor) until SIGINT/SIGTERM (exit 0: interrupted_by_signal_is_done, interrupt_exits_0), or until the future
     `until(main_node)` completes. finish(nodes) runs before the nodes are destroyed (close a bag, write
     statistics), on every exit path. With `parameters` (the node's table), `-h`/`--help` before any
     `--ros-args` prints parameters_help and exits 0 without starting ROS. A bad $EQTRACK_EXECUTOR or
