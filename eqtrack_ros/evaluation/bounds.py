@@ -165,15 +165,14 @@ def particle_reward_optimum(n: int = 20, seed: int = 0, duration: float = 100.0,
 
         def fun(flat):
             u = flat.reshape(shape)
-            for scale in (0.0, 1e-9, 1e-7, 1e-5):
+            v, g = value_and_grad(jnp.asarray(u))
+            for scale in (1e-9, 1e-7, 1e-5):
                 # |y| has no gradient at y = 0 (nan through the whole scan), where an exact tracking optimum
                 # sits; there the gradient of a point 1e-9..1e-5 N away stands for it, the value is u's own
-                du = scale * jitter.standard_normal(shape) if scale else 0.0
-                v_du, g = value_and_grad(jnp.asarray(np.clip(u + du, lo, hi)))
-                v = v_du if not scale else value_and_grad(jnp.asarray(u))[0]
-                g = np.asarray(g, np.float64).ravel()
-                if np.all(np.isfinite(g)):
+                if np.all(np.isfinite(np.asarray(g))):
                     break
+                _, g = value_and_grad(jnp.asarray(np.clip(u + scale * jitter.standard_normal(shape), lo, hi)))
+            g = np.asarray(g, np.float64).ravel()
             if not (np.isfinite(float(v)) and np.all(np.isfinite(g))):
                 raise FloatingPointError("particle_reward_optimum: non-finite objective or gradient")
             return float(v), g
