@@ -43,6 +43,34 @@ def test_selection_rule_divergence_then_settled_band_then_full_horizon():
         deployment.select([])
 
 
+def test_a_robust_policy_worse_on_the_nominal_plant_is_not_admissible():
+    """Rule step 0 (issue 15 §3: keep the nominal ones if the robust ones are worse on the nominal plant)."""
+    full = full_reduction("quadrotor")
+    nominal = [_row("n0", 0, 0.6, 3.3, full), _row("n1", 0, 0.8, 3.5, full),  # the bar: settled 0.7, full 3.4
+               _row("r0", 0, 0.72, 3.55, "rob"),    # 2.9 % / 4.4 % over the bar: admissible
+               _row("r1", 0, 0.01, 3.60, "rob"),    # precise, but 5.9 % over on the full horizon
+               _row("r2", 0, 0.75, 3.40, "rob"),    # 7.1 % over settled
+               _row("r3", 0, None, 3.0, "rob")]     # no finite settled RMS
+    ref = deployment.nominal_reference("quadrotor", nominal)
+    assert ref["variant"] == full and ref["seeds"] == 2 and ref["tolerance"] == deployment.NOMINAL_TOLERANCE
+    assert ref["rms_settled_position_cm"] == pytest.approx(0.7) and ref["rms_position_cm"] == pytest.approx(3.4)
+    realistic = [_row("n0", 9, 90.0, 99.0, full), _row("n1", 0, 5.0, 6.0, full), _row("r0", 0, 1.0, 4.0, "rob"),
+                 _row("r1", 0, 0.2, 3.0, "rob"), _row("r2", 0, 0.3, 2.0, "rob"), _row("r3", 0, 0.1, 1.0, "rob")]
+    rows = deployment.mark_admissible(realistic, nominal, ref)
+    assert [r["admissible"] for r in rows] == [True, True, True, False, False, False]
+    assert rows[3]["nominal_rms_settled_position_cm"] == 0.01 and rows[3]["nominal_rms_position_cm"] == 3.6
+    assert "admissible" not in realistic[0]  # new rows, the inputs untouched
+    # r1-r3 are better on `realistic` but are not admissible: r0 wins; the full reduction's own files always are
+    assert deployment.select(rows)["policy"] == "r0"
+    assert deployment.select(rows[:2] + rows[3:])["policy"] == "n1"
+    assert [r["policy"] for r in sorted(rows, key=deployment.rank_key)][:3] == ["r0", "n1", "n0"]
+    # without full-reduction files there is no bar: every row is admissible and the rule is steps 1-3
+    assert deployment.nominal_reference("quadrotor", nominal[2:]) is None
+    assert deployment.select(deployment.mark_admissible(realistic[2:], nominal[2:], None))["policy"] == "r3"
+    with pytest.raises(ConfigError, match="admissible"):
+        deployment.select(rows[3:])
+
+
 @pytest.fixture
 def policy_dir(tmp_path, monkeypatch):
     """A private policies/ tree (source dir patched, no share dir) holding two seeds of particle tr3xr3 and r3."""
@@ -75,6 +103,16 @@ def test_select_default_writes_the_best_candidate_and_the_tracker_flies_it(polic
     best = deployment.select(doc["candidates"])
     assert doc["policy"] == best["policy"] and doc["variant"] == best["variant"] == doc["selected"]["variant"]
     assert all(c["rollouts"] == 2 and c["rms_position_cm"] > 0 for c in doc["candidates"])
+    # rule step 0: every candidate's nominal-plant numbers, the bar the full reduction's seed mean there
+    ref = doc["nominal_reference"]
+    assert ref["variant"] == "tr3xr3" and ref["seeds"] == 2 and ref["plant"] == "nominal"
+    mine = [c for c in doc["candidates"] if c["variant"] == "tr3xr3"]
+    assert ref["rms_position_cm"] == pytest.approx(sum(c["nominal_rms_position_cm"] for c in mine) / 2)
+    for c in doc["candidates"]:
+        expect = c["variant"] == "tr3xr3" or (
+            c["nominal_rms_position_cm"] <= 1.05 * ref["rms_position_cm"]
+            and c["nominal_rms_settled_position_cm"] <= 1.05 * ref["rms_settled_position_cm"])
+        assert c["admissible"] == expect
     assert doc["command"].startswith("eqtrack select-default --system particle --variant tr3xr3 --variant r3")
     # the candidates' numbers are those of `eqtrack evaluate`'s protocol for that one file
     from eqtrack_ros.evaluation import protocol
@@ -142,16 +180,23 @@ def test_shipped_deployed_defaults_are_consistent(system):
             assert f.relative_to(SOURCE_POLICY_DIR / system).as_posix() in candidates
     assert all(c["rollouts"] == 20 for c in doc["candidates"])
     assert default_policy_path(system) == d.policy_path
+    # rule step 0 recomputed from the recorded nominal-plant numbers: the bar and every admissible flag
+    nominal = [dict(c, rms_position_cm=c["nominal_rms_position_cm"],
+                    rms_settled_position_cm=c["nominal_rms_settled_position_cm"]) for c in doc["candidates"]]
+    ref = deployment.nominal_reference(system, nominal)  # the same mean in another order: equal to rounding
+    for key, value in ref.items():
+        assert doc["nominal_reference"][key] == (pytest.approx(value, rel=1e-12) if key.startswith("rms") else value)
+    assert doc["nominal_reference"]["variant"] == full_reduction(system)
+    again = deployment.mark_admissible(doc["candidates"], nominal, doc["nominal_reference"])
+    assert [c["admissible"] for c in again] == [c["admissible"] for c in doc["candidates"]]
+    assert doc["selected"]["admissible"]
 
 
 def test_quadrotor_default_is_the_robust_policy_and_evaluation_keeps_the_full_reduction():
-    from eqtrack_ros.tracker.core import make_tracker_controller
-
-    from eqtrack_ros.systems import make_system
-    from eqtrack_ros.tracker.core import TrackerCore
+    from eqtrack_ros.tracker.core import TrackerCore, make_tracker_controller
 
     system, ctrl = make_tracker_controller("quadrotor")
-    assert ctrl.name == "policy:quadrotor/se2xr_robust" and ctrl.memory_init is not None
+    assert ctrl.name == "policy:quadrotor/se2xr_robust_ri" and ctrl.memory_init is not None
     core = TrackerCore(system, ctrl, warm_feasibility=False)
     assert core.status()["policy_digest"] == load_policy(default_policy_path("quadrotor")).digest
     assert full_reduction("quadrotor") == "se2xr" and get_variant("quadrotor").name == "se2xr"  # Table I's

@@ -1,5 +1,5 @@
-"""`eqtrack select-default`: the tracker's default policy per system, the best on a plant set
-(evaluation/deployment.py; writes policies/<system>/deployed.json)."""
+"""`eqtrack select-default`: the tracker's default policy per system, the best on a plant set among those no worse
+than the nominal policy on the nominal plant (evaluation/deployment.py; writes policies/<system>/deployed.json)."""
 
 from __future__ import annotations
 
@@ -23,6 +23,8 @@ def _cmd_select_default(args) -> int:
     from ..systems import make_system
     # lazy: imports jax (start-up time of this module)
     from ..training.run import git_commit
+    # lazy: imports jax (start-up time of this module)
+    from ..variants import full_reduction
 
     system = make_system(args.system)
     evaluate.check_protocol(system.dt, args.trajectories, args.duration, names=FLAGS)
@@ -35,19 +37,35 @@ def _cmd_select_default(args) -> int:
     if not variants:
         raise ConfigError(f"no shipped policies for {system.name} under {policy_dir / system.name}")
     log = (lambda msg: print(msg, file=sys.stderr, flush=True)) if not args.quiet else (lambda msg: None)
-    rows, proto = deployment.evaluate_candidates(system, variants, args.plant, policy_dir, log=log,
-                                                 n=args.trajectories, duration=args.duration, seed=args.seed)
+    protocol = dict(n=args.trajectories, duration=args.duration, seed=args.seed)
+    rows, proto = deployment.evaluate_candidates(system, variants, args.plant, policy_dir, log=log, **protocol)
+    # rule step 0: every candidate on the nominal plant too, and the full reduction there as the bar (evaluated
+    # for the bar alone when it is not a candidate but has shipped files)
+    reference_variant = full_reduction(system.name)
+    nominal_variants = list(variants) + ([reference_variant] if reference_variant not in variants
+                                         and deployment.candidate_files(system.name, reference_variant, policy_dir)
+                                         else [])
+    if args.plant == deployment.NOMINAL_PLANT and nominal_variants == list(variants):
+        nominal_rows = rows
+    else:
+        nominal_rows, _ = deployment.evaluate_candidates(system, nominal_variants, deployment.NOMINAL_PLANT,
+                                                         policy_dir, log=log, **protocol)
+    reference = deployment.nominal_reference(system.name, nominal_rows)
+    if reference is None:
+        log(f"  no shipped files of the full reduction {reference_variant}: every candidate is admissible")
+    rows = deployment.mark_admissible(rows, nominal_rows, reference)
     command = " ".join(["eqtrack select-default --system", system.name]
                        + [f"--variant {shlex.quote(v)}" for v in (args.variant or [])]
                        + ([f"--plant {shlex.quote(args.plant)}"] if args.plant != "realistic" else [])
                        + ([f"--trajectories {args.trajectories}"] if args.trajectories != 20 else [])
                        + ([f"--duration {args.duration:g}"] if args.duration != 100.0 else [])
                        + ([f"--seed {args.seed}"] if args.seed != 0 else []))
-    doc = deployment.deployed_document(system.name, args.plant, rows, proto, command, git_commit())
+    doc = deployment.deployed_document(system.name, args.plant, rows, proto, command, git_commit(), reference)
     best = doc["selected"]
     print(f"{system.name}: best on '{args.plant}': {best['policy']} (variant {best['variant']}): diverged "
           f"{best['diverged']}/{best['rollouts']}, position RMS {best['rms_position_cm']} cm, settled "
-          f"{best['rms_settled_position_cm']} cm ({len(rows)} candidates)")
+          f"{best['rms_settled_position_cm']} cm ({len(rows)} candidates, "
+          f"{sum(r['admissible'] for r in rows)} admissible on 'nominal')")
     if args.dry_run:
         return 0
     path = policy_dir / system.name / "deployed.json"

@@ -1,19 +1,26 @@
 """`eqtrack select-default`: which shipped policy a tracker flies by default (policies/<system>/deployed.json).
 
-Issue 15: the tracker's default for each system is the best policy on the `realistic` plant. Every shipped
-policy file of the candidate variants (default: the system's full reduction and its robust variants, every
-shipped training seed) is rolled out with the `eqtrack evaluate` protocol on one plant set, and chosen by
+Issue 15 §3: "keep the nominal ones if the robust ones are worse on the nominal plant. The tracker's default for
+each system is the best policy on the `realistic` plant." Every shipped policy file of the candidate variants
+(default: the system's full reduction and its robust variants, every shipped training seed) is rolled out with
+the `eqtrack evaluate` protocol on one plant set (default `realistic`) and on the `nominal` plant, and chosen by
 
+    0. admissible only: a file of the full reduction (the nominal policy), or a robust file that is no worse on
+       the `nominal` plant than the full reduction's seed mean there, by more than NOMINAL_TOLERANCE (5 %, the
+       issue's "full-horizon no worse than 1.05x"), on both the settled and the full-horizon position RMS;
     1. the fewest diverged rollouts;
     2. among those, the policies within TOLERANCE (10 %) of the lowest settled (t >= 10 s) position RMS;
     3. of these, the lowest full-horizon position RMS
 
 (non-finite RMS counts as infinite; the same shape of rule as bench/tune_controllers.py's). Settled precision
 comes first (the full horizon is dominated by the initial-offset transient), but a policy a few per cent more
-precise settled does not win over one that tracks the transient clearly better. The winner is written to policies/<system>/deployed.json with every candidate's
-numbers, the plant, the protocol and the command, so that the choice can be checked and reproduced; the
-tracker's `policy_path` (variant and policy parameters empty) and `default_policy_path(system)` read it.
-`Variant.full_reduction` stays what evaluation and Table I use.
+precise settled does not win over one that tracks the transient clearly better. Step 0 keeps a robust policy
+that is better on `realistic` but has traded the nominal model's precision for it (the quadrotor's
+`se2xr_robust` seed 3: 0.87 / 3.77 cm settled / full on `nominal`, against the full reduction's mean 0.67 /
+3.36) from flying a vehicle whose model is right. The winner is written to policies/<system>/deployed.json with every candidate's numbers on
+both plants, the nominal reference, the plant, the protocol and the command, so that the choice can be checked and
+reproduced; the tracker's `policy_path` (variant and policy parameters empty) and `default_policy_path(system)`
+read it. `Variant.full_reduction` stays what evaluation and Table I use.
 """
 
 from __future__ import annotations
@@ -30,8 +37,12 @@ from ..variants import full_reduction, robust_variants
 from . import protocol as evaluate
 
 TOLERANCE = 0.10
-RULE = ("fewest diverged rollouts; among those, the policies within 10 % of the lowest settled (t >= 10 s) position "
-        "RMS; of these, the lowest full-horizon position RMS (eqtrack evaluate protocol, on the plant set named here)")
+NOMINAL_PLANT = "nominal"
+NOMINAL_TOLERANCE = 0.05
+RULE = ("admissible policies only: the full reduction's, and robust ones no worse than 5 % over the full reduction's "
+        "seed mean on the nominal plant (settled and full-horizon position RMS); of those, the fewest diverged "
+        "rollouts; among those, the policies within 10 % of the lowest settled (t >= 10 s) position RMS; of these, "
+        "the lowest full-horizon position RMS (eqtrack evaluate protocol, on the plant set named here)")
 
 
 def default_candidates(system_name: str, policy_dir: Path = SOURCE_POLICY_DIR) -> list[str]:
@@ -55,8 +66,8 @@ def _finite(v) -> float:
 
 
 def rank_key(row: dict) -> tuple:
-    """Display order of the candidate rows: diverged, then settled, then full-horizon position RMS."""
-    return (row["diverged"], _finite(row["rms_settled_position_cm"]), _finite(row["rms_position_cm"]))
+    """Display order of the candidate rows: admissible first, then diverged, settled, full-horizon position RMS."""
+    return (not row.get("admissible", True), row["diverged"], _finite(row["rms_settled_position_cm"]), _finite(row["rms_position_cm"]))
 
 
 def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
@@ -86,10 +97,49 @@ def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_
     return rows, proto
 
 
+def nominal_reference(system_name: str, nominal_rows: list[dict]) -> dict | None:
+    """The bar a robust candidate must meet on the nominal plant: the full reduction's seed-mean position RMS there
+    (full horizon and settled; a non-finite seed makes the mean infinite), or None without full-reduction rows."""
+    name = full_reduction(system_name)
+    own = [r for r in nominal_rows if r["variant"] == name]
+    if not own:
+        return None
+    mean = lambda key: float(np.mean([_finite(r[key]) for r in own]))  # noqa: E731
+    return {"plant": NOMINAL_PLANT, "variant": name, "seeds": len(own), "tolerance": NOMINAL_TOLERANCE,
+            "rms_position_cm": _num(mean("rms_position_cm")),
+            "rms_settled_position_cm": _num(mean("rms_settled_position_cm"))}
+
+
+def mark_admissible(rows: list[dict], nominal_rows: list[dict], reference: dict | None) -> list[dict]:
+    """Each row with its file's nominal-plant RMS and `admissible` (rule step 0); new dicts, in the same order.
+    Without a reference (no full-reduction files) every row is admissible."""
+    nominal = {(r["variant"], r["policy"]): r for r in nominal_rows}
+    out = []
+    for row in rows:
+        nom = nominal[(row["variant"], row["policy"])]
+        row = dict(row, nominal_rms_position_cm=nom["rms_position_cm"],
+                   nominal_rms_settled_position_cm=nom["rms_settled_position_cm"])
+        if reference is None or row["variant"] == reference["variant"]:
+            row["admissible"] = True
+        else:
+            bar = 1 + reference["tolerance"]
+            row["admissible"] = bool(
+                _finite(row["nominal_rms_position_cm"]) <= bar * _finite(reference["rms_position_cm"])
+                and _finite(row["nominal_rms_settled_position_cm"])
+                <= bar * _finite(reference["rms_settled_position_cm"]))
+        out.append(row)
+    return out
+
+
 def select(rows: list[dict]) -> dict:
-    """The row RULE chooses (ties: the first in candidate order, then seed order)."""
+    """The row RULE chooses (ties: the first in candidate order, then seed order). Rows without an `admissible`
+    field count as admissible; when no row is, ConfigError (the full reduction's own files always are)."""
     if not rows:
         raise ConfigError("no candidate policies to select from")
+    rows = [r for r in rows if r.get("admissible", True)]
+    if not rows:
+        raise ConfigError("no candidate policy is admissible: every one is worse on the nominal plant than the "
+                          "full reduction; add the full reduction to the candidates")
     fewest = min(r["diverged"] for r in rows)
     pool = [r for r in rows if r["diverged"] == fewest]
     best_settled = min(_finite(r["rms_settled_position_cm"]) for r in pool)
@@ -99,10 +149,10 @@ def select(rows: list[dict]) -> dict:
 
 
 def deployed_document(system_name: str, plant: str, rows: list[dict], proto: dict, command: str,
-                      git_commit: str = "") -> dict:
+                      git_commit: str = "", nominal: dict | None = None) -> dict:
     best = select(rows)
     return {"format_version": DEPLOYED_FORMAT, "system": system_name, "variant": best["variant"],
-            "policy": best["policy"], "plant": plant, "rule": RULE, "selected": best,
+            "policy": best["policy"], "plant": plant, "rule": RULE, "nominal_reference": nominal, "selected": best,
             "candidates": sorted(rows, key=rank_key), "protocol": proto, "command": command,
             "git_commit": git_commit}
 

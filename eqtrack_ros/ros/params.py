@@ -137,7 +137,8 @@ TRACKER = (
     Param("variant", "", "string", "observation variant of the policy; empty = the policy's own (default policy: "
           "the system's deployed default, policies/<system>/deployed.json)"),
     Param("policy", "", "string", "policy file (.json/.npz); empty = the shipped policies/<system>/<variant>.json, "
-          "or with no variant the deployed default (the best policy on the realistic plant)"),
+          "or with no variant the deployed default (the best policy on the realistic plant among those "
+          "no worse than the nominal one on the nominal plant)"),
     Param("controller", "policy", "string", "'policy' or an analytic baseline ({controllers})"),
     Param("stale_timeout", 0.5, "double", "s (steady clock) without good odometry before the failsafe command"),
     Param("log_bag", "", "string", "new directory (must not exist) for an MCAP bag of this tracker's topics; "
