@@ -17,10 +17,11 @@ comes first (the full horizon is dominated by the initial-offset transient), but
 precise settled does not win over one that tracks the transient clearly better. Step 0 keeps a robust policy
 that is better on `realistic` but has traded the nominal model's precision for it (the quadrotor's
 `se2xr_robust` seed 3: 0.87 / 3.77 cm settled / full on `nominal`, against the full reduction's mean 0.67 /
-3.36) from flying a vehicle whose model is right. The winner is written to policies/<system>/deployed.json with every candidate's numbers on
-both plants, the nominal reference, the plant, the protocol and the command, so that the choice can be checked and
-reproduced; the tracker's `policy_path` (variant and policy parameters empty) and `default_policy_path(system)`
-read it. `Variant.full_reduction` stays what evaluation and Table I use.
+3.36) from flying a vehicle whose model is right; it applies to every candidate variant other than the full
+reduction (`--variant` may name non-robust ones too). The winner is written to policies/<system>/deployed.json
+with every candidate's numbers on both plants, the nominal reference, the plant, the protocol and the command,
+so that the choice can be checked and reproduced; the tracker's `policy_path` (variant and policy parameters
+empty) and `default_policy_path(system)` read it. `Variant.full_reduction` stays what evaluation and Table I use.
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ def _finite(v) -> float:
 
 def rank_key(row: dict) -> tuple:
     """Display order of the candidate rows: admissible first, then diverged, settled, full-horizon position RMS."""
-    return (not row.get("admissible", True), row["diverged"], _finite(row["rms_settled_position_cm"]), _finite(row["rms_position_cm"]))
+    return (not row.get("admissible", True), row["diverged"], _finite(row["rms_settled_position_cm"]),
+            _finite(row["rms_position_cm"]))
 
 
 def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
