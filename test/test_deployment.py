@@ -10,6 +10,7 @@ import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 import eqtrack_ros.policy as policy_mod
@@ -71,6 +72,55 @@ def test_a_robust_policy_worse_on_the_nominal_plant_is_not_admissible():
         deployment.select(rows[3:])
 
 
+def test_a_policy_that_diverges_where_the_analytic_controller_does_not_is_not_admissible():
+    """Rule step 0b: a file that diverged at a sweep point inside the analytic controller's divergence-free range
+    is not admissible; when no admissible file passes, the rule falls back to step 0a (and the rows still say
+    where each diverged); without a sweep check (--no-sweeps) nothing changes."""
+    rows = [dict(_row("a", 0, 0.1, 1.0), admissible=True), dict(_row("b", 0, 0.5, 2.0), admissible=True),
+            dict(_row("c", 0, 0.01, 0.5), admissible=False)]
+    failures = {("v", "a"): ["mass=0.7"], ("v", "b"): [], ("v", "c"): []}
+    marked = deployment.mark_sweeps(rows, failures)
+    assert [r["admissible"] for r in marked] == [False, True, False]  # c stays out (step 0a)
+    assert marked[0]["sweep_diverged"] == ["mass=0.7"] and "sweep_diverged" not in rows[0]
+    assert deployment.select(marked)["policy"] == "b"  # a settles lower, but diverged at mass 0.7
+    fallback = deployment.mark_sweeps(rows, {("v", "a"): ["delay=3"], ("v", "b"): ["wind=4"], ("v", "c"): []})
+    assert [r["admissible"] for r in fallback] == [True, True, False]
+    assert deployment.select(fallback)["policy"] == "a"
+    unchecked = deployment.mark_sweeps(rows, None)
+    assert [r["sweep_diverged"] for r in unchecked] == [None] * 3
+    assert deployment.select(unchecked)["policy"] == "a"
+
+
+def test_sweep_points_lie_inside_the_analytic_range_and_failures_match_the_evaluation(monkeypatch):
+    """sweep_points: the analytic controller's divergence-free range per axis and its non-nominal values;
+    sweep_failures: per file, the points where evaluate's protocol saw a diverged rollout."""
+    from eqtrack_ros.evaluation import protocol, robustness
+    from eqtrack_ros.systems import make_system
+
+    system = make_system("particle")
+    monkeypatch.setattr(robustness, "axes_for", lambda _s: ("delay", "mass"))
+    proto = dict(n=2, duration=12.0, seed=0)
+    points = deployment.sweep_points(system, log=lambda m: None, **proto)
+    assert points["controller"] == "pd" and set(points["axes"]) == {"delay", "mass"}
+    for axis, pt in points["axes"].items():
+        lo, hi = pt["range"]
+        assert pt["values"] == [v for v in robustness.axis_values(system, axis)
+                                if lo <= v <= hi and v != robustness.NOMINAL_VALUE.get(axis, 0.0)]
+    # made-up points: the particle policy far beyond its training delay, and a mild mass error
+    bad = {"controller": "pd", "axes": {"delay": {"range": [0, 0], "values": [20.0]},
+                                        "mass": {"range": [1, 1], "values": [1.15]}}}
+    failures = deployment.sweep_failures(system, ["tr3xr3"], bad, log=lambda m: None, **proto)
+    files = deployment.candidate_files("particle", "tr3xr3")
+    assert set(failures) == {("tr3xr3", f"tr3xr3/{f.name}") for f in files}
+    assert failures[("tr3xr3", "tr3xr3/seed_6.json")] == ["delay=20"]  # measured: this seed diverges there
+    for f in (files[0], files[6]):
+        for axis, v in (("delay", 20.0), ("mass", 1.15)):
+            ev = protocol.evaluate_policies(system, [f], variant="tr3xr3",
+                                            plant=robustness.axis_model(system, axis, v), **proto)
+            diverged = bool(np.any(~(ev.max_position_error_m <= system.profile.termination.max_position_error)))
+            assert (f"{axis}={v:g}" in failures[("tr3xr3", f"tr3xr3/{f.name}")]) == diverged
+
+
 @pytest.fixture
 def policy_dir(tmp_path, monkeypatch):
     """A private policies/ tree (source dir patched, no share dir) holding two seeds of particle tr3xr3 and r3."""
@@ -95,7 +145,7 @@ def test_select_default_writes_the_best_candidate_and_the_tracker_flies_it(polic
     assert default_policy_path("particle") == policy_dir / "particle" / "tr3xr3.json"
     rc = eqtrack(["select-default", "--system", "particle", "--variant", "tr3xr3", "--variant", "r3",
                   "--policies", str(policy_dir), "--plant", "realistic", "--trajectories", "2", "--duration", "12",
-                  "--quiet"])
+                  "--quiet", "--no-sweeps"])
     assert rc == 0
     doc = json.loads((policy_dir / "particle" / DEPLOYED_FILE).read_text())
     assert len(doc["candidates"]) == 4 and doc["plant"] == "realistic"
@@ -114,6 +164,8 @@ def test_select_default_writes_the_best_candidate_and_the_tracker_flies_it(polic
             and c["nominal_rms_settled_position_cm"] <= 1.05 * ref["rms_settled_position_cm"])
         assert c["admissible"] == expect
     assert doc["command"].startswith("eqtrack select-default --system particle --variant tr3xr3 --variant r3")
+    assert doc["command"].endswith("--no-sweeps") and doc["sweep_points"] is None
+    assert all(c["sweep_diverged"] is None for c in doc["candidates"])
     # the candidates' numbers are those of `eqtrack evaluate`'s protocol for that one file
     from eqtrack_ros.evaluation import protocol
     from eqtrack_ros.systems import make_system
@@ -187,9 +239,17 @@ def test_shipped_deployed_defaults_are_consistent(system):
     for key, value in ref.items():
         assert doc["nominal_reference"][key] == (pytest.approx(value, rel=1e-12) if key.startswith("rms") else value)
     assert doc["nominal_reference"]["variant"] == full_reduction(system)
-    again = deployment.mark_admissible(doc["candidates"], nominal, doc["nominal_reference"])
-    assert [c["admissible"] for c in again] == [c["admissible"] for c in doc["candidates"]]
+    again = deployment.mark_admissible(doc["candidates"], nominal, doc["nominal_reference"])  # step 0a alone
     assert doc["selected"]["admissible"]
+    # rule step 0b: checked for every shipped default; admissible = step 0a and no sweep divergence (unless none
+    # passes), and the analytic controller's points lie in its range
+    sweeps = doc["sweep_points"]
+    assert sweeps is not None and not sweeps["met_by_none"] and "--no-sweeps" not in doc["command"]
+    for pt in sweeps["axes"].values():
+        assert all(pt["range"][0] <= v <= pt["range"][1] for v in pt["values"])
+    for c, c0 in zip(doc["candidates"], again):
+        assert isinstance(c["sweep_diverged"], list)
+        assert c["admissible"] == (c0["admissible"] and not c["sweep_diverged"])
 
 
 def test_quadrotor_default_is_the_robust_policy_and_evaluation_keeps_the_full_reduction():

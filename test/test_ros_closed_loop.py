@@ -26,11 +26,12 @@ MARGIN = 1.5
 # controller; se3_robust_zm seed 5 was 7.66 / 0.00625); Astrobee se3_robust_ri seed 6 (the residual whose integral
 # acts at zero error; se3_robust_rm seed 6 was 7.02 / 0.00313: in a 30 s flight the integral is still unwinding
 # the initial offset's transient, docs/robust_training.md); 2026-12-25: particle tr3xr3 seed 9 (trained on raw
-# observations; the normalised tr3xr3 seed 1 was 5.34 / 0.189); quadrotor se2xr_robust_ri seed 8 (select-default
-# admits only policies no worse than the nominal one on the nominal plant; se2xr_robust seed 3 was 4.09 / 0.663)
+# observations; the normalised tr3xr3 seed 1 was 5.34 / 0.189); quadrotor se2xr_robust_ri seed 7 (select-default
+# admits only policies no worse than the nominal one on the nominal plant and divergence-free on every sweep point
+# where the geometric controller is; se2xr_robust seed 3 was 4.09 / 0.663)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.17, "rms_settled": 0.0519},
                         "astrobee": {"rms": 7.18, "rms_settled": 0.305},
-                        "quadrotor": {"rms": 3.64, "rms_settled": 0.00897}}
+                        "quadrotor": {"rms": 3.70, "rms_settled": 0.00616}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
@@ -178,8 +179,8 @@ def test_lockstep_real_time_factor_throttles(tmp_path):
 
 # measured position RMS [cm] of the deployed quadrotor policy (policies/quadrotor/deployed.json) on the `realistic`
 # plant in this flight (30 s, seed 0); the nominally tuned geometric controller diverges on this plant
-# 2026-12-25: se2xr_robust_ri seed 8 (se2xr_robust seed 3, trained with wind σ 0.5 N, was 4.05 / 0.552 from 2026-12-22)
-REALISTIC_POSITION_CM = {"rms": 3.76, "rms_settled": 1.04}
+# 2026-12-25: se2xr_robust_ri seed 7 (se2xr_robust seed 3, trained with wind σ 0.5 N, was 4.05 / 0.552 from 2026-12-22)
+REALISTIC_POSITION_CM = {"rms": 3.72, "rms_settled": 0.992}
 
 
 def test_deployed_quadrotor_policy_flies_the_realistic_plant(tmp_path):

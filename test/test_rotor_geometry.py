@@ -262,8 +262,8 @@ def _fly(system, controller, plant_frame, tracker_frame, duration=12.0, seed=0, 
 def test_x_frame_plant_flies_the_plus_policy_through_the_mounting():
     """The deployed quadrotor policy, 12 s of Lissajous seed 0, initial offset (0.2, -0.2, 0.1) m: the X-frame plant
     through the mounting transform tracks within 1.1x of the + plant's position RMS (measured 2026-12-25 with
-    se2xr_robust_ri seed 8: 5.754 vs 5.752 cm, 1.0004x; se2xr: 5.83 vs 5.69 cm, 1.025x); flown rotor i -> rotor i
-    without it, the same X plant diverges (measured: 3 m off the reference at 0.96 s)."""
+    se2xr_robust_ri seed 7: 5.750 vs 5.842 cm, 0.984x; se2xr: 5.83 vs 5.69 cm, 1.025x); flown rotor i -> rotor i
+    without it, the same X plant diverges (measured: 3 m off the reference at 1.02 s; se2xr 0.96 s)."""
     system, controller = tracker_core.make_tracker_controller("quadrotor")
     rms_plus, _ = _fly(system, controller, "", "")
     rms_x, _ = _fly(system, controller, "x", "x")

@@ -54,18 +54,32 @@ def _cmd_select_default(args) -> int:
     if reference is None:
         log(f"  no shipped files of the full reduction {reference_variant}: every candidate is admissible")
     rows = deployment.mark_admissible(rows, nominal_rows, reference)
+    # rule step 0b: no divergence at a sweep point where the analytic controller diverges at none
+    sweeps = None
+    if args.no_sweeps:
+        rows = deployment.mark_sweeps(rows, None)
+    else:
+        sweeps = deployment.sweep_points(system, log=log, **protocol)
+        failures = deployment.sweep_failures(system, variants, sweeps, policy_dir, log=log, **protocol)
+        rows = deployment.mark_sweeps(rows, failures)
+        sweeps["met_by_none"] = not any(r["admissible"] and not r["sweep_diverged"] for r in rows)
+        if sweeps["met_by_none"]:
+            print(f"{system.name}: warning: every admissible candidate diverges at a sweep point where "
+                  f"{sweeps['controller']} does not; chosen without that condition", file=sys.stderr)
     command = " ".join(["eqtrack select-default --system", system.name]
                        + [f"--variant {shlex.quote(v)}" for v in (args.variant or [])]
                        + ([f"--plant {shlex.quote(args.plant)}"] if args.plant != "realistic" else [])
                        + ([f"--trajectories {args.trajectories}"] if args.trajectories != 20 else [])
                        + ([f"--duration {args.duration:g}"] if args.duration != 100.0 else [])
-                       + ([f"--seed {args.seed}"] if args.seed != 0 else []))
-    doc = deployment.deployed_document(system.name, args.plant, rows, proto, command, git_commit(), reference)
+                       + ([f"--seed {args.seed}"] if args.seed != 0 else [])
+                       + (["--no-sweeps"] if args.no_sweeps else []))
+    doc = deployment.deployed_document(system.name, args.plant, rows, proto, command, git_commit(), reference,
+                                       sweeps)
     best = doc["selected"]
     print(f"{system.name}: best on '{args.plant}': {best['policy']} (variant {best['variant']}): diverged "
           f"{best['diverged']}/{best['rollouts']}, position RMS {best['rms_position_cm']} cm, settled "
           f"{best['rms_settled_position_cm']} cm ({len(rows)} candidates, "
-          f"{sum(r['admissible'] for r in rows)} admissible on 'nominal')")
+          f"{sum(r['admissible'] for r in rows)} admissible)")
     if args.dry_run:
         return 0
     path = policy_dir / system.name / "deployed.json"
@@ -88,6 +102,9 @@ def register(sub) -> None:
                    help="seconds per rollout, at least one control period (default 100)")
     p.add_argument("--seed", type=int, default=0, help="reference + initial-state seed (default 0)")
     p.add_argument("--policies", help="policy directory (default: the package's policies/)")
+    p.add_argument("--no-sweeps", action="store_true",
+                   help="skip the sweep condition (a candidate must not diverge at a one-axis sweep point of "
+                        "`eqtrack robustness` where the analytic controller does not; the slow part)")
     p.add_argument("--dry-run", action="store_true", help="rank and print, write nothing")
     p.add_argument("--quiet", action="store_true", help="no per-candidate progress on stderr")
     p.set_defaults(func=_cmd_select_default)

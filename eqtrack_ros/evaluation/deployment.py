@@ -5,9 +5,14 @@ each system is the best policy on the `realistic` plant." Every shipped policy f
 (default: the system's full reduction and its robust variants, every shipped training seed) is rolled out with
 the `eqtrack evaluate` protocol on one plant set (default `realistic`) and on the `nominal` plant, and chosen by
 
-    0. admissible only: a file of the full reduction (the nominal policy), or a robust file that is no worse on
-       the `nominal` plant than the full reduction's seed mean there, by more than NOMINAL_TOLERANCE (5 %, the
-       issue's "full-horizon no worse than 1.05x"), on both the settled and the full-horizon position RMS;
+    0. admissible only:
+       a. a file of the full reduction (the nominal policy), or a robust file that is no worse on the `nominal`
+          plant than the full reduction's seed mean there, by more than NOMINAL_TOLERANCE (5 %, the issue's
+          "full-horizon no worse than 1.05x"), on both the settled and the full-horizon position RMS;
+       b. and no diverged rollout at any point of `eqtrack robustness`'s one-axis sweeps (evaluation/robustness.py)
+          where the system's analytic controller diverges on none (inside its divergence-free range): the issue's
+          "the divergence-free range of each sweep at least as wide for the policy as for the analytic controller",
+          per file (skipped with --no-sweeps; when no file passes b, the rule falls back to a alone and says so);
     1. the fewest diverged rollouts;
     2. among those, the policies within TOLERANCE (10 %) of the lowest settled (t >= 10 s) position RMS;
     3. of these, the lowest full-horizon position RMS
@@ -33,15 +38,18 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ConfigError
+from ..controllers import make_controller
 from ..policy import DEPLOYED_FILE, DEPLOYED_FORMAT, SOURCE_POLICY_DIR, read_deployed
 from ..variants import full_reduction, robust_variants
 from . import protocol as evaluate
+from . import robustness
 
 TOLERANCE = 0.10
 NOMINAL_PLANT = "nominal"
 NOMINAL_TOLERANCE = 0.05
 RULE = ("admissible policies only: the full reduction's, and robust ones no worse than 5 % over the full reduction's "
-        "seed mean on the nominal plant (settled and full-horizon position RMS); of those, the fewest diverged "
+        "seed mean on the nominal plant (settled and full-horizon position RMS), and of these the ones that diverge at "
+        "no sweep point where the analytic controller diverges at none (if any does); of those, the fewest diverged "
         "rollouts; among those, the policies within 10 % of the lowest settled (t >= 10 s) position RMS; of these, "
         "the lowest full-horizon position RMS (eqtrack evaluate protocol, on the plant set named here)")
 
@@ -87,8 +95,7 @@ def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_
         proto = proto or {k: v for k, v in summary["protocol"].items() if k not in ("policies",)}
         full = ev.seed_rms(False)["position_cm"]
         settled = ev.seed_rms(True)["position_cm"]
-        bound = system.profile.termination.max_position_error
-        diverged = np.sum(~(ev.max_position_error_m <= bound), axis=1)  # NaN counts as diverged
+        diverged = _diverged(system, ev)
         for i, f in enumerate(files):
             row = {"variant": name, "policy": Path(f).relative_to(base).as_posix(), "diverged": int(diverged[i]),
                    "rollouts": int(ev.n_trajectories), "rms_position_cm": _num(full[i]),
@@ -133,6 +140,66 @@ def mark_admissible(rows: list[dict], nominal_rows: list[dict], reference: dict 
     return out
 
 
+def sweep_points(system, log=print, **protocol) -> dict:
+    """Rule step 0b's points: per sweep axis, the values other than the nominal one inside the divergence-free
+    range of the system's analytic controller (its default, as `eqtrack robustness` compares), with that range."""
+    ctrl = make_controller(system)
+    points = {}
+    for axis in robustness.axes_for(system):
+        values = robustness.axis_values(system, axis)
+        nominal = robustness.NOMINAL_VALUE.get(axis, 0.0)
+        diverged = [_diverged(system, evaluate.evaluate_controller(
+            ctrl, plant=robustness.axis_model(system, axis, v), **protocol))[0] > 0 for v in values]
+        rng = robustness.divergence_free_range(values, diverged, nominal)
+        points[axis] = {"range": rng, "values": [] if rng is None else
+                        [v for v in values if rng[0] <= v <= rng[1] and v != nominal]}
+        log(f"  {system.name} {ctrl.name}: {axis} divergence-free {rng}")
+    return {"controller": ctrl.name, "axes": points}
+
+
+def sweep_failures(system, variants, points: dict, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
+                   **protocol) -> dict:
+    """(variant, policy) -> the sweep points ("axis=value") where that file diverged on at least one rollout;
+    each variant's files rolled out together at each point of sweep_points()."""
+    base = policy_dir / system.name
+    out = {}
+    for name in variants:
+        files = candidate_files(system.name, name, policy_dir)
+        keys = [(name, Path(f).relative_to(base).as_posix()) for f in files]
+        for k in keys:
+            out[k] = []
+        for axis, pt in points["axes"].items():
+            for v in pt["values"]:
+                ev = evaluate.evaluate_policies(system, files, variant=name,
+                                                plant=robustness.axis_model(system, axis, v), **protocol)
+                diverged = _diverged(system, ev)
+                for k, d in zip(keys, diverged):
+                    if d > 0:
+                        out[k].append(f"{axis}={v:g}")
+                log(f"  {system.name} {name} {axis}={v:g}: diverged on {int(np.sum(diverged > 0))} of {len(files)} "
+                    f"files")
+    return out
+
+
+def mark_sweeps(rows: list[dict], failures: dict | None) -> list[dict]:
+    """Each row with `sweep_diverged` (the sweep points where it diverged; None: not checked) and `admissible`
+    narrowed to the files with none; new dicts. When no admissible row passes, the rows stay as they were
+    (rule step 0b falls back to 0a) and each carries `sweep_diverged` all the same."""
+    if failures is None:
+        return [dict(r, sweep_diverged=None) for r in rows]
+    out = [dict(r, sweep_diverged=failures[(r["variant"], r["policy"])]) for r in rows]
+    if not any(r.get("admissible", True) and not r["sweep_diverged"] for r in out):
+        return out
+    return [dict(r, admissible=bool(r.get("admissible", True) and not r["sweep_diverged"])) for r in out]
+
+
+def _diverged(system, ev) -> np.ndarray:
+    """Per policy (or the one controller) of an Evaluation: the rollouts whose position error left the profile's
+    termination bound (NaN counts as diverged)."""
+    bound = system.profile.termination.max_position_error
+    return np.sum(~(ev.max_position_error_m <= bound), axis=1)
+
+
 def select(rows: list[dict]) -> dict:
     """The row RULE chooses (ties: the first in candidate order, then seed order). Rows without an `admissible`
     field count as admissible; when no row is, ConfigError (the full reduction's own files always are)."""
@@ -151,10 +218,11 @@ def select(rows: list[dict]) -> dict:
 
 
 def deployed_document(system_name: str, plant: str, rows: list[dict], proto: dict, command: str,
-                      git_commit: str = "", nominal: dict | None = None) -> dict:
+                      git_commit: str = "", nominal: dict | None = None, sweeps: dict | None = None) -> dict:
     best = select(rows)
     return {"format_version": DEPLOYED_FORMAT, "system": system_name, "variant": best["variant"],
-            "policy": best["policy"], "plant": plant, "rule": RULE, "nominal_reference": nominal, "selected": best,
+            "policy": best["policy"], "plant": plant, "rule": RULE, "nominal_reference": nominal,
+            "sweep_points": sweeps, "selected": best,
             "candidates": sorted(rows, key=rank_key), "protocol": proto, "command": command,
             "git_commit": git_commit}
 
