@@ -111,7 +111,9 @@ if [ "${ROBUST:-1}" = 1 ]; then
   done
 fi
 # The tracker's default per system: the best shipped policy (full reduction or robust, every seed) on the
-# `realistic` plant, with the evaluate protocol (policies/<system>/deployed.json; evaluation/deployment.py).
+# `realistic` plant among those no worse than the full reduction on `nominal` and divergence-free at every sweep
+# point where the analytic controller is, with the evaluate protocol (policies/<system>/deployed.json;
+# evaluation/deployment.py; ~15 min each for Astrobee and the quadrotor, most of it the sweeps).
 for system in $SYSTEMS; do
   "$EQTRACK" select-default --system "$system" --quiet
 done
