@@ -323,7 +323,8 @@ def _robustness_section(systems, protocol: dict, figures: Path, rel, log) -> lis
          f"`eqtrack robustness` (docs/robustness.md) with a small protocol: {p['n']} references × {p['duration']:.0f} s "
          f"(seed {p['seed']}), the shipped best-seed full-reduction policy, the deployed default "
          "(policies/<system>/deployed.json, the best shipped policy on the `realistic` plant among those no worse than "
-         "the nominal policy on `nominal`) where it is another "
+         "the nominal policy on `nominal` and divergence-free in the sweeps wherever the analytic controller is: "
+         "`eqtrack select-default`) where it is another "
          "file, and the analytic controller (with its re-tuning for the `realistic` plant where it has one), on the "
          "named plant sets and one-axis sweeps. The full protocol is `eqtrack robustness --system S`.", ""]
     L += rb.markdown(results) + [""]
