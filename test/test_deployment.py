@@ -79,14 +79,18 @@ def test_a_policy_that_diverges_where_the_analytic_controller_does_not_is_not_ad
     rows = [dict(_row("a", 0, 0.1, 1.0), admissible=True), dict(_row("b", 0, 0.5, 2.0), admissible=True),
             dict(_row("c", 0, 0.01, 0.5), admissible=False)]
     failures = {("v", "a"): ["mass=0.7"], ("v", "b"): [], ("v", "c"): []}
-    marked = deployment.mark_sweeps(rows, failures)
+    marked, none_passed = deployment.mark_sweeps(rows, failures)
+    assert not none_passed
     assert [r["admissible"] for r in marked] == [False, True, False]  # c stays out (step 0a)
     assert marked[0]["sweep_diverged"] == ["mass=0.7"] and "sweep_diverged" not in rows[0]
     assert deployment.select(marked)["policy"] == "b"  # a settles lower, but diverged at mass 0.7
-    fallback = deployment.mark_sweeps(rows, {("v", "a"): ["delay=3"], ("v", "b"): ["wind=4"], ("v", "c"): []})
+    fallback, none_passed = deployment.mark_sweeps(rows, {("v", "a"): ["delay=3"], ("v", "b"): ["wind=4"],
+                                                          ("v", "c"): []})
+    assert none_passed
     assert [r["admissible"] for r in fallback] == [True, True, False]
     assert deployment.select(fallback)["policy"] == "a"
-    unchecked = deployment.mark_sweeps(rows, None)
+    unchecked, none_passed = deployment.mark_sweeps(rows, None)
+    assert not none_passed
     assert [r["sweep_diverged"] for r in unchecked] == [None] * 3
     assert deployment.select(unchecked)["policy"] == "a"
 

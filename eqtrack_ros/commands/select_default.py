@@ -57,12 +57,11 @@ def _cmd_select_default(args) -> int:
     # rule step 0b: no divergence at a sweep point where the analytic controller diverges at none
     sweeps = None
     if args.no_sweeps:
-        rows = deployment.mark_sweeps(rows, None)
+        rows, _ = deployment.mark_sweeps(rows, None)
     else:
         sweeps = deployment.sweep_points(system, log=log, **protocol)
         failures = deployment.sweep_failures(system, variants, sweeps, policy_dir, log=log, **protocol)
-        rows = deployment.mark_sweeps(rows, failures)
-        sweeps["met_by_none"] = not any(r["admissible"] and not r["sweep_diverged"] for r in rows)
+        rows, sweeps["met_by_none"] = deployment.mark_sweeps(rows, failures)
         if sweeps["met_by_none"]:
             print(f"{system.name}: warning: every admissible candidate diverges at a sweep point where "
                   f"{sweeps['controller']} does not; chosen without that condition", file=sys.stderr)

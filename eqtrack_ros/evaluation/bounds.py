@@ -138,19 +138,19 @@ def particle_reward_optimum(n: int = 20, seed: int = 0, duration: float = 100.0,
         return np.asarray(jax.jit(jax.vmap(one))(x0, x_d, u_d), np.float64)
 
     flown = {name: fly(c) for name, c in (commands or {}).items()}
-    # start: the per-axis position-optimal commands (the first bound's solution), the last period's u_d + 1e-3
-    # (off u_d, where |u - u_d| has no gradient)
-    r0, v0 = np.asarray(x0.r, np.float64), np.asarray(x0.v, np.float64)
-    r_d = np.asarray(x_d.r, np.float64)
-    m = system.profile.physical.mass
-    start = np.asarray(u_d, np.float64) + 1e-3
-    for i in range(n):
-        for a in range(3):
-            start[i, :K - 1, a] = axis_minimum(r0[i, a], v0[i, a], r_d[i, :, a], system.dt, m, hi[a])[1]
     if start_from is not None:
         if start_from not in flown:
             raise ValueError(f"start_from {start_from!r} is not one of the commands {sorted(flown)}")
         start = flown[start_from]
+    else:  # the per-axis position-optimal commands (the first bound's solution), the last period's u_d + 1e-3
+        # (off u_d, where |u - u_d| has no gradient)
+        r0, v0 = np.asarray(x0.r, np.float64), np.asarray(x0.v, np.float64)
+        r_d = np.asarray(x_d.r, np.float64)
+        m = system.profile.physical.mass
+        start = np.asarray(u_d, np.float64) + 1e-3
+        for i in range(n):
+            for a in range(3):
+                start[i, :K - 1, a] = axis_minimum(r0[i, a], v0[i, a], r_d[i, :, a], system.dt, m, hi[a])[1]
     shape = start.shape
 
     # the objective in float64: in float32 its changes along a line search drown in rounding (L-BFGS-B stops

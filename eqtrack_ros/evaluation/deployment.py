@@ -160,37 +160,32 @@ def sweep_points(system, log=print, **protocol) -> dict:
 def sweep_failures(system, variants, points: dict, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
                    **protocol) -> dict:
     """(variant, policy) -> the sweep points ("axis=value") where that file diverged on at least one rollout;
-    each variant's files rolled out together at each point of sweep_points()."""
-    base = policy_dir / system.name
+    each variant's files rolled out together at each point of sweep_points() (evaluate_candidates' rows)."""
     out = {}
     for name in variants:
-        files = candidate_files(system.name, name, policy_dir)
-        keys = [(name, Path(f).relative_to(base).as_posix()) for f in files]
-        for k in keys:
-            out[k] = []
         for axis, pt in points["axes"].items():
             for v in pt["values"]:
-                ev = evaluate.evaluate_policies(system, files, variant=name,
-                                                plant=robustness.axis_model(system, axis, v), **protocol)
-                diverged = _diverged(system, ev)
-                for k, d in zip(keys, diverged):
-                    if d > 0:
-                        out[k].append(f"{axis}={v:g}")
-                log(f"  {system.name} {name} {axis}={v:g}: diverged on {int(np.sum(diverged > 0))} of {len(files)} "
-                    f"files")
+                rows, _ = evaluate_candidates(system, [name], robustness.axis_model(system, axis, v), policy_dir,
+                                              log=lambda m: None, **protocol)
+                for r in rows:
+                    out.setdefault((name, r["policy"]), []).extend([f"{axis}={v:g}"] if r["diverged"] else [])
+                log(f"  {system.name} {name} {axis}={v:g}: diverged on {sum(r['diverged'] > 0 for r in rows)} of "
+                    f"{len(rows)} files")
+        for f in candidate_files(system.name, name, policy_dir):  # a variant with no points to check
+            out.setdefault((name, Path(f).relative_to(policy_dir / system.name).as_posix()), [])
     return out
 
 
-def mark_sweeps(rows: list[dict], failures: dict | None) -> list[dict]:
+def mark_sweeps(rows: list[dict], failures: dict | None) -> tuple[list[dict], bool]:
     """Each row with `sweep_diverged` (the sweep points where it diverged; None: not checked) and `admissible`
-    narrowed to the files with none; new dicts. When no admissible row passes, the rows stay as they were
-    (rule step 0b falls back to 0a) and each carries `sweep_diverged` all the same."""
+    narrowed to the files with none; new dicts. Also whether no admissible row passed: then the rows keep their
+    `admissible` (rule step 0b falls back to 0a), each with its `sweep_diverged` all the same."""
     if failures is None:
-        return [dict(r, sweep_diverged=None) for r in rows]
+        return [dict(r, sweep_diverged=None) for r in rows], False
     out = [dict(r, sweep_diverged=failures[(r["variant"], r["policy"])]) for r in rows]
     if not any(r.get("admissible", True) and not r["sweep_diverged"] for r in out):
-        return out
-    return [dict(r, admissible=bool(r.get("admissible", True) and not r["sweep_diverged"])) for r in out]
+        return out, True
+    return [dict(r, admissible=bool(r.get("admissible", True) and not r["sweep_diverged"])) for r in out], False
 
 
 def _diverged(system, ev) -> np.ndarray:
