@@ -7,8 +7,8 @@
 make the nominally tuned quadrotor gains diverge): the fair analytic baseline there is a re-tuned one.
 --grid-scale multiplies every grid's omega_p and omega_R values by each factor (a wider, lower-gain grid).
 
-All gain combinations of a system run in one jitted, vmapped rollout (the gains are the vmapped
-"seed" axis of protocol.rollout). Prints a markdown table per system sorted by full-horizon position
+All gain combinations of a system run through one compiled rollout (the gains are the "seed" axis of
+protocol.rollout, one call per gain set). Prints a markdown table per system sorted by full-horizon position
 RMS and the winner; copy it into controllers.DEFAULT_GAINS. Selection rule: among gain sets that never
 diverged, those within TOLERANCE (5 %) of the lowest full-horizon position RMS are candidates (position is
 the Table I column the goals compare); of these the one with the lowest sum of the other full-horizon

@@ -143,6 +143,19 @@ def test_stacked_seeds_equal_each_policys_own_controller(tmp_path):
         np.testing.assert_allclose(stacked[i], p.controller(s)(st), rtol=1e-5, atol=1e-6)
 
 
+def test_a_seeds_numbers_do_not_depend_on_the_seeds_beside_it():
+    """A policy file gives bit-identical errors evaluated alone (`--policy F`) and stacked with other seeds
+    (`--seeds-dir`): vmapped over 3 seeds, XLA chose other kernels for Astrobee's policies than over 1, and the
+    closed loop carried the rounding difference to a settled RMS 20 % apart on the realistic plant."""
+    s = make_system("astrobee")
+    seeds = sorted(protocol.SOURCE_POLICY_DIR.glob("astrobee/se3_robust_ri/seed_*.json"))[:3]
+    assert len(seeds) == 3
+    alone = protocol.evaluate_policies(s, seeds[-1:], n=2, duration=3.0, plant="realistic")
+    stacked = protocol.evaluate_policies(s, seeds, n=2, duration=3.0, plant="realistic")
+    for k, v in alone.sq.items():
+        np.testing.assert_array_equal(stacked.sq[k][-1], v[0], err_msg=k)
+
+
 SCHEMA_FIELDS = {"mean", "std"}
 
 

@@ -18,7 +18,8 @@ Protocol (`evaluate`):
 * Table I aggregation: per training seed, the RMS over its trajectories (sqrt of the mean of the
   per-trajectory mean squares), then mean and std (population, ddof = 0) over seeds. An analytic
   controller is one "seed" (std 0).
-Rollouts are one jitted program: lax.scan over time of vmap over seeds of vmap over trajectories.
+Rollouts are one jitted program, lax.scan over time of vmap over trajectories, called once per seed, so that a
+seed's numbers are the same whichever seeds are evaluated beside it.
 
 The JSON (`summary`, `write_json`) is strict JSON: a non-finite value (a diverged rollout's NaN/inf
 error, or a settled RMS without settled samples) is written as null, and `diverged` counts the rollouts
@@ -262,13 +263,20 @@ def rollout(system: System, command, params, refs, x0, steps: int, timings: dict
     t0 = time.perf_counter()
     if plant_keys is None:
         plant_keys = jnp.zeros((1,), jnp.uint32)
-    compiled = jax.jit(program).lower(params, refs, x0, plant_keys).compile()
+    # One seed per call of one executable: a seed's numbers must not depend on which other seeds are evaluated
+    # beside it. Vmapped over S seeds, XLA picks other kernels for some S (Astrobee's policies: S <= 2 against
+    # S >= 3), and the closed loop carries the rounding difference up to a settled RMS that differs by 3 %
+    # (nominal) to 20 % (realistic) per policy. Compilation, not the run, dominates, so this costs little.
+    one_seed = jax.tree_util.tree_map(lambda a: a[:1], params)
+    compiled = jax.jit(program).lower(one_seed, refs, x0, plant_keys).compile()
     t1 = time.perf_counter()
-    sq = jax.block_until_ready(compiled(params, refs, x0, plant_keys))
+    S = jax.tree_util.tree_leaves(params)[0].shape[0]
+    parts = [jax.block_until_ready(compiled(jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], params),
+                                            refs, x0, plant_keys)) for i in range(S)]
     t2 = time.perf_counter()
     if timings is not None:
         timings.update(compile_s=t1 - t0, run_s=t2 - t1)
-    sq = {k: np.asarray(v) for k, v in sq.items()}
+    sq = {k: np.concatenate([np.asarray(p[k]) for p in parts]) for k in parts[0]}
     return sq, np.sqrt(np.max(sq["position_cm"], axis=-1)) / 100.0
 
 
