@@ -28,9 +28,11 @@ MARGIN = 1.5
 # the initial offset's transient, docs/robust_training.md); 2026-12-25: particle tr3xr3 seed 9 (trained on raw
 # observations; the normalised tr3xr3 seed 1 was 5.34 / 0.189); quadrotor se2xr_robust_ri seed 7 (select-default
 # admits only policies no worse than the nominal one on the nominal plant and divergence-free on every sweep point
-# where the geometric controller is; se2xr_robust seed 3 was 4.09 / 0.663)
+# where the geometric controller is; se2xr_robust seed 3 was 4.09 / 0.663); Astrobee se3_robust_ri seed 5 (the
+# evaluation now runs each seed alone, so seed 6's numbers no longer depend on the seeds beside it; seed 6 was
+# 7.18 / 0.305)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.17, "rms_settled": 0.0519},
-                        "astrobee": {"rms": 7.18, "rms_settled": 0.305},
+                        "astrobee": {"rms": 6.93, "rms_settled": 0.339},
                         "quadrotor": {"rms": 3.70, "rms_settled": 0.00616}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
