@@ -1,4 +1,4 @@
-"""Evaluation speed: 20 references x S seeds x 100 s per system, batched in one jitted program.
+"""Evaluation speed: 20 references x S seeds x 100 s per system (one compiled program, called once per seed).
 
     .venv/bin/python bench/evaluate_speed.py [--seeds 10] [--trajectories 20] [--duration 100] [--repeats 3]
 

@@ -5,8 +5,8 @@ when every initial state is moved by a float32-rounding-sized amount.
       .venv/bin/python bench/metric_spread.py --system astrobee [--seeds-dir DIR | --policy F | --controller C]
                                               [--plant realistic] [--draws 4] [--epsilon 1e-6] [--json F]
 
-Draw 0 is the protocol itself (`eqtrack evaluate`'s numbers). Draw k >= 1 adds epsilon * N(0, 1) (key k) to
-every component of every initial state x_0 (positions in m, velocities, attitude entries, rates): about ten
+Draw 0 is the protocol itself (`eqtrack evaluate`'s numbers). Draw k >= 1 adds epsilon * N(0, 1) (key k;
+protocol.initial_states' `jitter`) to every component of every initial state x_0 (positions in m, velocities, attitude entries, rates): about ten
 float32 ulps of a unit quantity, far below anything physical. The references, the plant's noise and gusts and
 everything else stay the same. A contracting closed loop gives the same RMS to several digits; one that amplifies
 small differences (a learned policy settling into a noisy limit cycle) does not, and the spread over draws is
@@ -39,36 +39,22 @@ def main():
     ap.add_argument("--json", default="")
     args = ap.parse_args()
 
-    import jax
-
     from eqtrack_ros.controllers import make_controller
     from eqtrack_ros.evaluation import protocol
     from eqtrack_ros.systems import make_system
 
     system = make_system(args.system)
-    unperturbed = protocol.initial_states
-    draw = {"k": 0}
-
-    def perturbed(system_, x_d0, seed, scale=1.0):
-        x0 = unperturbed(system_, x_d0, seed, scale)
-        if draw["k"] == 0:
-            return x0
-        leaves, tree = jax.tree_util.tree_flatten(x0)
-        keys = jax.random.split(jax.random.PRNGKey(10_000 + draw["k"]), len(leaves))
-        return jax.tree_util.tree_unflatten(tree, [a + args.epsilon * jax.random.normal(k, a.shape, a.dtype)
-                                                   for a, k in zip(leaves, keys)])
-
-    protocol.initial_states = perturbed  # run() looks it up in the module at call time
     if args.controller:
-        evaluate = lambda: protocol.evaluate_controller(make_controller(system, args.controller),  # noqa: E731
-                                                         plant=args.plant)
+        controller = make_controller(system, args.controller)
+        evaluate = lambda jitter: protocol.evaluate_controller(controller, plant=args.plant,  # noqa: E731
+                                                               jitter=jitter)
     else:
         paths = protocol.seed_policy_paths(args.seeds_dir) if args.seeds_dir else [args.policy]
-        evaluate = lambda: protocol.evaluate_policies(system, paths, plant=args.plant)  # noqa: E731
+        evaluate = lambda jitter: protocol.evaluate_policies(system, paths, plant=args.plant,  # noqa: E731
+                                                             jitter=jitter)
     rows = []
     for k in range(args.draws + 1):
-        draw["k"] = k
-        ev = evaluate()
+        ev = evaluate(None if k == 0 else (args.epsilon, k))
         rows.append({"full": ev.seed_rms(False)["position_cm"], "settled": ev.seed_rms(True)["position_cm"],
                      "seeds": [str(s) for s in ev.seeds]})
     out = {"system": args.system, "who": args.seeds_dir or args.policy or args.controller, "plant": args.plant,

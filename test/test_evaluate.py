@@ -156,6 +156,27 @@ def test_a_seeds_numbers_do_not_depend_on_the_seeds_beside_it():
         np.testing.assert_array_equal(stacked.sq[k][-1], v[0], err_msg=k)
 
 
+def test_initial_jitter_moves_every_state_by_a_rounding_sized_amount():
+    """initial_states' jitter (bench/metric_spread.py) moves every component by epsilon * N(0, 1), a different
+    move for each draw k, and nothing without it; the JSON records it."""
+    s = make_system("astrobee")
+    refs, _, _ = protocol.make_references(s, 3, 0, 5.0)
+    x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
+    base = jax.tree_util.tree_leaves(protocol.initial_states(s, x_d0, 0))
+    same = jax.tree_util.tree_leaves(protocol.initial_states(s, x_d0, 0, jitter=None))
+    one = jax.tree_util.tree_leaves(protocol.initial_states(s, x_d0, 0, jitter=(1e-6, 1)))
+    two = jax.tree_util.tree_leaves(protocol.initial_states(s, x_d0, 0, jitter=(1e-6, 2)))
+    for b, z, a, c in zip(base, same, one, two):
+        np.testing.assert_array_equal(b, z)
+        d = np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64))
+        assert 0 < d.max() < 1e-5 and np.any(np.asarray(a) != np.asarray(c))
+    from eqtrack_ros.controllers import make_controller
+
+    ev = protocol.evaluate_controller(make_controller(make_system("particle"), "pd"), n=2, duration=1.0,
+                                      jitter=(1e-6, 3))
+    assert ev.summary()["protocol"]["initial_jitter"] == [1e-6, 3]
+
+
 SCHEMA_FIELDS = {"mean", "std"}
 
 

@@ -181,11 +181,21 @@ def scaled_offsets(system: System, scale: float) -> System:
     return type(system)(profile)
 
 
-def initial_states(system: System, x_d0, seed: int, scale: float = 1.0):
-    """x_0 per trajectory: system.perturb around x_d(0) (offsets x `scale`), key fold_in(PRNGKey(seed + 1), i)."""
+def initial_states(system: System, x_d0, seed: int, scale: float = 1.0, jitter=None):
+    """x_0 per trajectory: system.perturb around x_d(0) (offsets x `scale`), key fold_in(PRNGKey(seed + 1), i).
+    jitter (epsilon, k): then epsilon * N(0, 1) added to every component of every x_0 (key k, leaf by leaf), a
+    rounding-sized move that tells how many digits of a closed loop's RMS resolve (bench/metric_spread.py)."""
     n = jax.tree_util.tree_leaves(x_d0)[0].shape[0]
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed + 1), i))(jnp.arange(n))
-    return jax.vmap(scaled_offsets(system, scale).perturb)(keys, x_d0)
+    x0 = jax.vmap(scaled_offsets(system, scale).perturb)(keys, x_d0)
+    if jitter is None:
+        return x0
+    epsilon, k = jitter
+    leaves, tree = jax.tree_util.tree_flatten(x0)
+    base = jax.random.fold_in(jax.random.PRNGKey(seed + 1), 2**32 - 1)  # no trajectory's index
+    subkeys = jax.random.split(jax.random.fold_in(base, int(k)), len(leaves))
+    return jax.tree_util.tree_unflatten(tree, [a + epsilon * jax.random.normal(key, a.shape, a.dtype)
+                                               for a, key in zip(leaves, subkeys)])
 
 
 def rollout(system: System, command, params, refs, x0, steps: int, timings: dict | None = None, memory=None,
@@ -306,11 +316,11 @@ def check_protocol(dt: float, n, duration, initial_scale=1.0, names=PROTOCOL_NAM
 
 
 def run(system: System, name: str, command, params, seeds, n: int = 20, duration: float = 100.0, seed: int = 0,
-        reference_file=None, initial_scale: float = 1.0, memory=None, plant=None) -> Evaluation:
+        reference_file=None, initial_scale: float = 1.0, memory=None, plant=None, jitter=None) -> Evaluation:
     """Evaluate `command(params, s)` (params stacked over `seeds`, or None) on N references
     (check_protocol's errors first, before anything is computed). `plant`: a plant set name, file or
     plants.PlantModel (None: the system itself; a nominal model is run as the system itself, bit-identical);
-    trajectory i's plant draws use fold_in(PRNGKey(model.seed), i)."""
+    trajectory i's plant draws use fold_in(PRNGKey(model.seed), i). `jitter`: initial_states'."""
     check_protocol(system.dt, n, duration, initial_scale)
     plant_label = None
     if plant is not None:
@@ -323,8 +333,10 @@ def run(system: System, name: str, command, params, seeds, n: int = 20, duration
         raise ConfigError(f"{reference_file}: the reference lasts {duration:g} s, less than one control period "
                           f"({system.dt:g} s)")
     x_d0, _ = jax.vmap(lambda r: r.sample(0.0))(refs)
-    x0 = initial_states(system, x_d0, seed, initial_scale)
+    x0 = initial_states(system, x_d0, seed, initial_scale, jitter)
     info["initial_scale"] = initial_scale
+    if jitter is not None:
+        info["initial_jitter"] = [float(jitter[0]), int(jitter[1])]
     steps = int(round(duration / system.dt))
     timings = {}
     dyn = keys = None
@@ -341,11 +353,11 @@ def run(system: System, name: str, command, params, seeds, n: int = 20, duration
 
 
 def evaluate_controller(controller, n: int = 20, duration: float = 100.0, seed: int = 0,
-                        reference_file=None, initial_scale: float = 1.0, plant=None) -> Evaluation:
+                        reference_file=None, initial_scale: float = 1.0, plant=None, jitter=None) -> Evaluation:
     """An analytic (or any parameter-free) Controller as one 'seed'."""
     memory = None if controller.memory_init is None else (controller.memory_init, controller.memory_update)
     return run(controller.system, controller.name, lambda _p, s: controller(s), None, ["-"], n, duration, seed,
-               reference_file, initial_scale, memory=memory, plant=plant)
+               reference_file, initial_scale, memory=memory, plant=plant, jitter=jitter)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -411,8 +423,8 @@ def shipped_seed_dir(system_name: str, variant: str, runs=None) -> Path | None:
 
 def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.0, seed: int = 0,
                       reference_file=None, variant: str | None = None, initial_scale: float = 1.0,
-                      plant=None) -> Evaluation:
-    """Policies (one per training seed) of one variant, rolled out together."""
+                      plant=None, jitter=None) -> Evaluation:
+    """Policies (one per training seed) of one variant, each through the same compiled rollout."""
     policies = [load_policy(p, system) for p in paths]
     if not policies:
         raise PolicyError("no policy files to evaluate")
@@ -428,7 +440,7 @@ def evaluate_policies(system: System, paths, n: int = 20, duration: float = 100.
         system = robust.for_variant(system, v)  # the section the variant flies with (its memory, observation)
         memory = (lambda s: robust.memory_init(system, v, s), lambda s, u: robust.memory_update(system, v, s, u))
     ev = run(system, f"policy:{v.key}", command_for(system), params, labels, n, duration, seed,
-             reference_file, initial_scale, memory=memory, plant=plant)
+             reference_file, initial_scale, memory=memory, plant=plant, jitter=jitter)
     ev.info["policies"] = [display_path(p.path) for p in policies]
     return ev
 
