@@ -64,7 +64,7 @@ def main():
         for key in ("settled", "full"):
             v = np.array([r[key][i] for r in rows[1:]])
             rec[key] = {"protocol": float(rows[0][key][i]), "min": float(v.min()), "median": float(np.median(v)),
-                        "max": float(v.max())}
+                        "max": float(v.max()), "draws": v.tolist()}
         out["per_seed"].append(rec)
         s, f = rec["settled"], rec["full"]
         print(f"seed {seed}: settled {s['protocol']:.4f} cm, perturbed {s['min']:.4f} / {s['median']:.4f} / "
