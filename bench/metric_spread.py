@@ -6,11 +6,12 @@ when every initial state is moved by a float32-rounding-sized amount.
                                               [--plant realistic] [--draws 4] [--epsilon 1e-6] [--json F]
 
 Draw 0 is the protocol itself (`eqtrack evaluate`'s numbers). Draw k >= 1 adds epsilon * N(0, 1) (key k;
-protocol.initial_states' `jitter`) to every component of every initial state x_0 (positions in m, velocities, attitude entries, rates): about ten
-float32 ulps of a unit quantity, far below anything physical. The references, the plant's noise and gusts and
-everything else stay the same. A contracting closed loop gives the same RMS to several digits; one that amplifies
-small differences (a learned policy settling into a noisy limit cycle) does not, and the spread over draws is
-then the resolution of its settled RMS. Per seed: the protocol's value and min / median / max over the draws.
+protocol.initial_states' `jitter`) to every component of every initial state x_0 (positions in m, velocities,
+attitude entries, rates): about ten float32 ulps of a unit quantity, far below anything physical. The references,
+the plant's noise and gusts and everything else stay the same. A contracting closed loop gives the same RMS to
+several digits. One that amplifies small differences does not (Astrobee's se3_robust_ri, in its saturated
+transient: docs/evaluation.md), and the spread over draws is then the resolution of its RMS. Per seed: the
+protocol's value, every draw, and min / median / max over the draws.
 Numbers for BENCHMARKS.md, never pass/fail.
 """
 

@@ -15,8 +15,9 @@ rows = []
 for r in d["per_seed"]:
     f = f"se3_robust_ri/seed_{r['seed']}.json"
     if f in admissible:
-        rows.append((f, np.mean([r["settled"]["protocol"]] + r["settled"]["draws"]),
-                     np.mean([r["full"]["protocol"]] + r["full"]["draws"]), r["settled"]["protocol"], r["full"]["protocol"]))
+        settled = [r["settled"]["protocol"]] + r["settled"]["draws"]
+        full = [r["full"]["protocol"]] + r["full"]["draws"]
+        rows.append((f, np.mean(settled), np.mean(full), settled[0], full[0]))
 best = min(x[1] for x in rows)
 for f, ms, mf, ps, pf in sorted(rows, key=lambda x: x[1]):
     print(f"{f}: mean of 5 draws settled {ms:.4f} full {mf:.3f} cm | protocol {ps:.4f} {pf:.3f}"
