@@ -56,11 +56,10 @@ def main():
     rows = []
     for k in range(args.draws + 1):
         ev = evaluate(None if k == 0 else (args.epsilon, k))
-        rows.append({"full": ev.seed_rms(False)["position_cm"], "settled": ev.seed_rms(True)["position_cm"],
-                     "seeds": [str(s) for s in ev.seeds]})
+        rows.append({"full": ev.seed_rms(False)["position_cm"], "settled": ev.seed_rms(True)["position_cm"]})
     out = {"system": args.system, "who": args.seeds_dir or args.policy or args.controller, "plant": args.plant,
            "epsilon": args.epsilon, "draws": args.draws, "per_seed": []}
-    for i, seed in enumerate(rows[0]["seeds"]):
+    for i, seed in enumerate(str(s) for s in ev.seeds):
         rec = {"seed": seed}
         for key in ("settled", "full"):
             v = np.array([r[key][i] for r in rows[1:]])

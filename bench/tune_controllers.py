@@ -54,8 +54,7 @@ def tune(system_name: str, n: int, duration: float, seed: int, plant=None, scale
     ev = protocol.run(system, name, command, params, [str(c) for c in combos], n, duration, seed, plant=plant)
     elapsed = time.perf_counter() - t0
     full, settled = ev.seed_rms(False), ev.seed_rms(True)
-    bound = system.profile.termination.max_position_error
-    diverged = (ev.max_position_error_m > bound).any(axis=1)
+    diverged = ev.diverged() > 0  # a NaN error counts too
     order = np.argsort(np.where(diverged, np.inf, full["position_cm"]))
     fields = protocol.fields_for(system)
     print(f"\n### {system_name} `{name}`: {len(combos)} gain sets x {n} references x {duration:.0f} s "

@@ -95,7 +95,7 @@ def evaluate_candidates(system, variants, plant: str, policy_dir: Path = SOURCE_
         proto = proto or {k: v for k, v in summary["protocol"].items() if k not in ("policies",)}
         full = ev.seed_rms(False)["position_cm"]
         settled = ev.seed_rms(True)["position_cm"]
-        diverged = _diverged(system, ev)
+        diverged = ev.diverged()
         for i, f in enumerate(files):
             row = {"variant": name, "policy": Path(f).relative_to(base).as_posix(), "diverged": int(diverged[i]),
                    "rollouts": int(ev.n_trajectories), "rms_position_cm": _num(full[i]),
@@ -148,8 +148,8 @@ def sweep_points(system, log=print, **protocol) -> dict:
     for axis in robustness.axes_for(system):
         values = robustness.axis_values(system, axis)
         nominal = robustness.NOMINAL_VALUE.get(axis, 0.0)
-        diverged = [_diverged(system, evaluate.evaluate_controller(
-            ctrl, plant=robustness.axis_model(system, axis, v), **protocol))[0] > 0 for v in values]
+        diverged = [evaluate.evaluate_controller(ctrl, plant=robustness.axis_model(system, axis, v),
+                                                 **protocol).diverged()[0] > 0 for v in values]
         rng = robustness.divergence_free_range(values, diverged, nominal)
         points[axis] = {"range": rng, "values": [] if rng is None else
                         [v for v in values if rng[0] <= v <= rng[1] and v != nominal]}
@@ -160,7 +160,7 @@ def sweep_points(system, log=print, **protocol) -> dict:
 def sweep_failures(system, variants, points: dict, policy_dir: Path = SOURCE_POLICY_DIR, log=print,
                    **protocol) -> dict:
     """(variant, policy) -> the sweep points ("axis=value") where that file diverged on at least one rollout;
-    each variant's files rolled out together at each point of sweep_points() (evaluate_candidates' rows)."""
+    each variant's files evaluated at each point of sweep_points() (evaluate_candidates' rows)."""
     out = {}
     for name in variants:
         for axis, pt in points["axes"].items():
@@ -186,13 +186,6 @@ def mark_sweeps(rows: list[dict], failures: dict | None) -> tuple[list[dict], bo
     if not any(r.get("admissible", True) and not r["sweep_diverged"] for r in out):
         return out, True
     return [dict(r, admissible=bool(r.get("admissible", True) and not r["sweep_diverged"])) for r in out], False
-
-
-def _diverged(system, ev) -> np.ndarray:
-    """Per policy (or the one controller) of an Evaluation: the rollouts whose position error left the profile's
-    termination bound (NaN counts as diverged)."""
-    bound = system.profile.termination.max_position_error
-    return np.sum(~(ev.max_position_error_m <= bound), axis=1)
 
 
 def select(rows: list[dict]) -> dict:

@@ -132,6 +132,12 @@ class Evaluation:
         """Table I: {field: {mean, std}} over seeds."""
         return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in self.seed_rms(settled).items()}
 
+    def diverged(self) -> np.ndarray:
+        """(seeds,): the rollouts whose position error ever left the profile's termination bound (a NaN error
+        counts as diverged)."""
+        bound = self.system.profile.termination.max_position_error
+        return np.sum(~(self.max_position_error_m <= bound), axis=1)
+
     def best_seed(self) -> int:
         """The seed with the lowest position RMS (a non-finite one, a diverged seed, is never the best)."""
         r = self.seed_rms()["position_cm"]
@@ -142,7 +148,6 @@ class Evaluation:
         `timings=False` leaves out the protocol's TIMING_KEYS (measurements of this run, not results), so a
         regenerated file (eqtrack report's results/*.json, the policies' `evaluation`) differs only where
         results do."""
-        bound = self.system.profile.termination.max_position_error
         return json_safe({
             "system": self.system.name,
             "controller": self.controller,
@@ -155,7 +160,7 @@ class Evaluation:
                 "rms": {k: v.tolist() for k, v in self.seed_rms(False).items()},
                 "rms_settled": {k: v.tolist() for k, v in self.seed_rms(True).items()},
             },
-            "diverged": int(np.sum(~(self.max_position_error_m <= bound))),  # NaN counts as diverged
+            "diverged": int(np.sum(self.diverged())),
             "protocol": {
                 "duration_s": float(self.times[-1] - self.times[0] + self.system.dt),
                 "dt_s": float(self.system.dt),
