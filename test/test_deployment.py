@@ -110,15 +110,16 @@ def test_sweep_points_lie_inside_the_analytic_range_and_failures_match_the_evalu
         lo, hi = pt["range"]
         assert pt["values"] == [v for v in robustness.axis_values(system, axis)
                                 if lo <= v <= hi and v != robustness.NOMINAL_VALUE.get(axis, 0.0)]
-    # made-up points: the particle policy far beyond its training delay, and a mild mass error
-    bad = {"controller": "pd", "axes": {"delay": {"range": [0, 0], "values": [20.0]},
+    # made-up points: a wind of 1.5 m/s^2, beyond the particle's whole force authority (|u_i| <= 1 N on 1 kg), so
+    # every policy must drift away (a seed-specific failure would not survive retraining), and a mild mass error
+    bad = {"controller": "pd", "axes": {"wind": {"range": [0, 0], "values": [1.5]},
                                         "mass": {"range": [1, 1], "values": [1.15]}}}
     failures = deployment.sweep_failures(system, ["tr3xr3"], bad, log=lambda m: None, **proto)
     files = deployment.candidate_files("particle", "tr3xr3")
     assert set(failures) == {("tr3xr3", f"tr3xr3/{f.name}") for f in files}
-    assert failures[("tr3xr3", "tr3xr3/seed_6.json")] == ["delay=20"]  # measured: this seed diverges there
+    assert all(f == ["wind=1.5"] for f in failures.values()), failures
     for f in (files[0], files[6]):
-        for axis, v in (("delay", 20.0), ("mass", 1.15)):
+        for axis, v in (("wind", 1.5), ("mass", 1.15)):
             ev = protocol.evaluate_policies(system, [f], variant="tr3xr3",
                                             plant=robustness.axis_model(system, axis, v), **proto)
             diverged = bool(np.any(~(ev.max_position_error_m <= system.profile.termination.max_position_error)))

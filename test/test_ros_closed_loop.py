@@ -30,8 +30,9 @@ MARGIN = 1.5
 # admits only policies no worse than the nominal one on the nominal plant and divergence-free on every sweep point
 # where the geometric controller is; se2xr_robust seed 3 was 4.09 / 0.663); Astrobee se3_robust_ri seed 5 (the
 # evaluation now runs each seed alone, so seed 6's numbers no longer depend on the seeds beside it; seed 6 was
-# 7.18 / 0.305)
-MEASURED_POSITION_CM = {"particle": {"rms": 5.17, "rms_settled": 0.0519},
+# 7.18 / 0.305); particle tr3xr3 seed 9 retrained with the learning rate decaying to 0 (the seed 9 of lr -> 1e-4
+# was 5.17 / 0.0519)
+MEASURED_POSITION_CM = {"particle": {"rms": 5.16, "rms_settled": 0.0430},
                         "astrobee": {"rms": 6.93, "rms_settled": 0.339},
                         "quadrotor": {"rms": 3.70, "rms_settled": 0.00616}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
@@ -39,8 +40,9 @@ MEASURED_POSITION_CM = {"particle": {"rms": 5.17, "rms_settled": 0.0519},
 ANALYTIC_POSITION_CM = {"particle": None, "astrobee": 7.53, "quadrotor": 3.41}
 SYSTEMS = list(MEASURED_POSITION_CM)
 # measured position RMS [cm] of the shipped particle policy on test_reference_file_flight's circle (2026-12-25,
-# tr3xr3 seed 9; seed 1 on normalised observations: 7.57 / 0.188)
-REFERENCE_FILE_POSITION_CM = {"rms": 7.65, "rms_settled": 0.0536}
+# tr3xr3 seed 9, learning rate decaying to 0; the seed 9 of lr -> 1e-4: 7.65 / 0.0536; seed 1 on normalised
+# observations: 7.57 / 0.188)
+REFERENCE_FILE_POSITION_CM = {"rms": 7.65, "rms_settled": 0.0449}
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,10 @@
 # million steps on 2 CPU cores:
 #   * 256 envs x 32 steps per update (8192 samples), 8 epochs x 8 minibatches of 1024: many more
 #     gradient steps per sample;
-#   * gamma 0.99 (a 2-5 s horizon is enough to track), lr 1e-3 decaying linearly to 1e-4;
+#   * gamma 0.99 (a 2-5 s horizon is enough to track), lr 1e-3 decaying linearly to 0 (Astrobee and the
+#     quadrotor: to 1e-4). The particle decayed to 1e-4 until 2026-12-25; to 0, the full reduction's
+#     transient flies closer to its optimum (tr3xr3 seeds 0-3: 7.63 cm against 7.73; BENCHMARKS.md,
+#     "2026-12-25 (night)");
 #   * no value clipping (with returns of O(10-100) it stalled the critic), rewards x 0.1,
 #     truncation bootstrapped from V(obs_final);
 #   * raw observations (normalize_observations: false; 2026-12-25): the particle's are metres and m/s of
@@ -28,7 +31,7 @@ ent_coef: 0.0
 vf_coef: 0.5
 max_grad_norm: 0.5
 lr: 0.001
-lr_final_fraction: 0.1
+lr_final_fraction: 0.0
 adam_eps: 1.0e-5
 actor_hidden: [64, 64, 64]
 critic_hidden: [64, 64, 64]
