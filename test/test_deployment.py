@@ -10,7 +10,6 @@ import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
 
 import eqtrack_ros.policy as policy_mod
@@ -122,7 +121,7 @@ def test_sweep_points_lie_inside_the_analytic_range_and_failures_match_the_evalu
         for axis, v in (("wind", 1.5), ("mass", 1.15)):
             ev = protocol.evaluate_policies(system, [f], variant="tr3xr3",
                                             plant=robustness.axis_model(system, axis, v), **proto)
-            diverged = bool(np.any(~(ev.max_position_error_m <= system.profile.termination.max_position_error)))
+            diverged = bool(ev.diverged()[0] > 0)  # evaluate's one definition (test_evaluate tests it)
             assert (f"{axis}={v:g}" in failures[("tr3xr3", f"tr3xr3/{f.name}")]) == diverged
 
 
