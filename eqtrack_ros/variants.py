@@ -198,27 +198,35 @@ def analytic_command(system, s, controller: str | None = None):
     return make_controller(system, controller).command(s)
 
 
-_RESIDUAL_LIFTS: dict[str, tuple[Callable, Callable]] = {}
+_RESIDUAL_LIFTS: dict[tuple[str, float], tuple[Callable, Callable]] = {}
 
 
-def residual_lift(controller: str) -> tuple[Callable, Callable]:
-    """(lift, h) of the residual lift on analytic controller `controller`: u = c(s) + scale * a, h(s, u) =
-    (u - c(s)) / scale. The policy learns a correction to a tuned controller (residual RL). c is G-equivariant
-    wherever the analytic controller is (the geometric controllers see only relative pose and body-twist errors
-    and the reference's heading; body wrenches and rotor thrusts are not acted on), so h stays invariant and the
-    quotient MDP is the same one (verify-symmetry checks the lift's equivariance). The controller's gains
-    (controllers.DEFAULT_GAINS) are part of the lift: a policy trained with them flies with them. The lift is named
-    `lift_add_<controller>` (the policy file records it)."""
-    if controller not in _RESIDUAL_LIFTS:
+def residual_lift(controller: str, authority: float = 1.0) -> tuple[Callable, Callable]:
+    """(lift, h) of the residual lift on analytic controller `controller`: u = c(s) + k scale * a, h(s, u) =
+    (u - c(s)) / (k scale), k = `authority` (0 < k <= 1): the share of the actuator range the policy's correction
+    spans (a normalised action of ±1 moves u by ±k scale). The policy learns a correction to a tuned controller
+    (residual RL). c is G-equivariant wherever the analytic controller is (the geometric controllers see only
+    relative pose and body-twist errors and the reference's heading; body wrenches and rotor thrusts are not acted
+    on), and k is a constant, so h stays invariant and the quotient MDP is the same one (verify-symmetry checks the
+    lift's equivariance). The controller's gains (controllers.DEFAULT_GAINS) are part of the lift: a policy trained
+    with them flies with them. The lift is named `lift_add_<controller>` (k = 1) or `lift_add_<controller>_k<k>`
+    (the policy file records it)."""
+    authority = float(authority)
+    if not 0.0 < authority <= 1.0:
+        raise ValueError(f"residual authority must be in (0, 1], got {authority!r}")
+    key = (controller, authority)
+    if key not in _RESIDUAL_LIFTS:
         def lift(system, s, a):
-            return analytic_command(system, s, controller) + system.action_scale * a
+            return analytic_command(system, s, controller) + authority * system.action_scale * a
 
         def action_map(system, s, u):
-            return (u - analytic_command(system, s, controller)) / system.action_scale
+            return (u - analytic_command(system, s, controller)) / (authority * system.action_scale)
 
-        lift.__name__, action_map.__name__ = f"lift_add_{controller}", f"action_map_subtract_{controller}"
-        _RESIDUAL_LIFTS[controller] = (lift, action_map)
-    return _RESIDUAL_LIFTS[controller]
+        suffix = "" if authority == 1.0 else f"_k{authority:g}"
+        lift.__name__ = f"lift_add_{controller}{suffix}"
+        action_map.__name__ = f"action_map_subtract_{controller}{suffix}"
+        _RESIDUAL_LIFTS[key] = (lift, action_map)
+    return _RESIDUAL_LIFTS[key]
 
 
 # --- observations ---------------------------------------------------------------------------
@@ -392,7 +400,7 @@ def _shipped_memory_layout(system_name: str) -> tuple[tuple[str, int], ...]:
 
 
 def robust_variant(base: Variant, name: str, group: Group | None = None, feedforward: bool = False,
-                   residual: str = "") -> Variant:
+                   residual: str = "", authority: float = 1.0) -> Variant:
     """`base` with its observation extended by the memory (z seen in the body frame, a_prev), robust=True.
     The registered layout's memory fields are the shipped profile's (robust.memory_layout); `for_system` gives a
     user profile's (another memory.action_history, no previous_action).
@@ -401,16 +409,20 @@ def robust_variant(base: Variant, name: str, group: Group | None = None, feedfor
     exact and the policy learns the feedback only. It is a state-dependent reparametrisation of the actions, not a
     group: u_d is unchanged by every group here (body wrenches, rotor thrusts, and TR^3's forces are not acted on),
     so h is invariant and the quotient MDP is the same one (verify-symmetry checks it).
-    residual="<controller>": the lift u = c(s) + π̃(p(s)), c that analytic controller (residual_lift)."""
+    residual="<controller>": the lift u = c(s) + k π̃(p(s)), c that analytic controller and k = `authority` of the
+    actuator range (residual_lift)."""
     extra = _shipped_memory_layout(base.system)
     if feedforward and residual:
         raise ValueError("a robust variant has one lift: feedforward or residual, not both")
     lift, action_map, described = base.lift, base.action_map, ""
     if feedforward:
         lift, action_map, described = lift_add_reference, action_map_subtract_reference, "; lift u = π̃ + u_d"
+    if authority != 1.0 and not residual:
+        raise ValueError(f"{name}: authority applies to a residual lift")
     if residual:
-        lift, action_map = residual_lift(residual)
-        described = f"; lift u = c(s) + π̃, c the {residual} controller"
+        lift, action_map = residual_lift(residual, authority)
+        k = "" if authority == 1.0 else f"{authority:g} "
+        described = f"; lift u = c(s) + {k}π̃, c the {residual} controller"
     return Variant(base.system, name, group or base.group, base.layout + extra, _with_memory(base.observe), lift,
                    action_map, base.description + "; robust: randomised plant, world disturbance, memory "
                    "(z, a_prev)" + described, full_reduction=False, robust=True, memory_fields=extra)
@@ -523,6 +535,12 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_res")], "se2xr_robust_ri",
                                     keep_memory=True, zero_integral=True))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res")], "se3_robust_ri",
+                                    keep_memory=True, zero_integral=True))
+# _ri with a correction of small authority, u = c(s) + 0.25 scale π̃: with the full range the learned correction
+# overshot the geometric controller's approach from large initial offsets (5-10 s), which set _ri's full-horizon
+# error; trained with wider initial offsets too (the profile's robust.variants; docs/robust_training.md, 2026-12-25)
+register_robust(zero_offset_variant(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res_k0.25",
+                                                   residual="geometric", authority=0.25), "se3_robust_ra",
                                     keep_memory=True, zero_integral=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.

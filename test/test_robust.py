@@ -80,6 +80,35 @@ def test_residual_lift_adds_the_analytic_controller():
         variants.robust_variant(get_variant("astrobee", "se3"), "both", feedforward=True, residual="geometric")
 
 
+def test_residual_authority_scales_the_correction_only():
+    """authority k: u = c(s) + k scale * a (h its inverse), a = 0 still flies c itself, the lift is named for k (the
+    policy file records it: a k = 0.25 file cannot load as k = 1), and the lift stays equivariant (verify-symmetry);
+    k outside (0, 1] and a k without a residual are refused."""
+    from eqtrack_ros.controllers import make_controller
+
+    system = make_system("astrobee")
+    se3 = get_variant("astrobee", "se3")
+    v = variants.robust_variant(se3, "res_k", residual="geometric", authority=0.25)
+    full = get_variant("astrobee", "se3_robust_res")
+    assert v.layout == full.layout and v.lift.__name__ == "lift_add_geometric_k0.25" != full.lift.__name__
+    assert variants.residual_lift("geometric", 0.25)[0] is v.lift  # one function per (controller, k)
+    s = tracking.initial_state(system, jax.random.PRNGKey(5), v)
+    c = np.asarray(make_controller(system, "geometric").command(s))
+    a = jnp.linspace(-0.5, 0.5, system.action_dim)
+    np.testing.assert_allclose(v.lift(system, s, a), c + 0.25 * system.action_scale * a, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(v.lift(system, s, a) - c, 0.25 * (full.lift(system, s, a) - c), rtol=1e-4,
+                               atol=1e-6)
+    np.testing.assert_allclose(v.action_map(system, s, v.lift(system, s, a)), a, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(v.command(system, s, jnp.zeros(system.action_dim)), c, rtol=1e-6, atol=1e-7)
+    for bad in (0.0, -0.5, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="authority must be in"):
+            variants.residual_lift("geometric", bad)
+    with pytest.raises(ValueError, match="authority applies to a residual lift"):
+        variants.robust_variant(se3, "bad", authority=0.5)
+    report = symmetry.verify_variant(system, v, samples=8)
+    assert report.passed, report.residuals
+
+
 def test_verify_fails_when_the_group_does_not_rotate_the_disturbance():
     system = make_system("astrobee")
     v = get_variant("astrobee", "se3_robust")

@@ -56,6 +56,10 @@ robust:                        # robust training (docs/robust_training.md); not 
     wind_force:                # N, world: isotropic (SE(3) rotates every direction)
       mean: [0.0, 0.0, 0.0]
       std: [0.05, 0.05, 0.05]
+  variants:                    # changes to this section for one variant (robust.for_variant)
+    se3_robust_ra:             # the small-authority residual: initial offsets 1.5x the profile's in training, so
+      initial:                 # the large ones of the evaluation protocol are not the tail of what it saw
+        position_offset_std: 0.3
   memory:
     integral_leak: 0.1         # 1/s
     integral_limit: 2.0        # m s
