@@ -76,21 +76,23 @@ done
 # Robust variants (issue 15 §3, docs/robust_training.md): 10 seeds each on the system's recipe with a longer budget
 # (the randomised MDP is harder; the curves still rose at the nominal one). Astrobee has two, both with a zero-offset
 # actor, the command delay and the last 4 commands in the memory: se3_robust_zm (feedforward lift u = u_d + π̃) and
-# se3_robust_ri (residual lift u = c(s) + π̃ on the geometric controller, the reference state keeping the commands
-# and no integral); one seed per process (250-420 s a seed with two side by side: BENCHMARKS.md, "2026-12-24
-# (night)"). The quadrotor has se2xr_robust (feedforward lift) and se2xr_robust_ri (the residual
-# on geometric_realistic with a zero-offset actor whose reference state keeps the commands and has no integral,
-# trained with its own section changes, a command delay and the last 4 commands: the profile's robust.variants;
-# one seed per process, ~750 s a seed with two side by side: BENCHMARKS.md, "2026-12-24 (evening)").
+# se3_robust_ra (residual lift u = c(s) + 0.25 scale π̃ on the geometric controller, the reference state keeping
+# the commands and no integral, trained with wider initial offsets: the profile's robust.variants); one seed per
+# process (330-350 s a seed with two side by side: BENCHMARKS.md, "2026-12-25 (day)"; it replaced se3_robust_ri,
+# whose correction spanned the whole actuator range). The quadrotor has se2xr_robust (feedforward lift) and
+# se2xr_robust_ri (the residual on geometric_realistic with a zero-offset actor whose reference state keeps the
+# commands and has no integral, trained with its own section changes, a command delay and the last 4 commands: the
+# profile's robust.variants; one seed per process, ~750 s a seed with two side by side: BENCHMARKS.md, "2026-12-24
+# (evening)").
 # select-default (below) picks the deployed file among all of them.
 # ROBUST_VARIANTS lists each system's robust variants; ROBUST_SPLIT gives each variant's seeds per process in order
 # (e.g. "4 6": seeds 0-3, then 4-9, in two processes; the shipped files were trained with these splits, and are
 # reproduced with them; whether a seed's numbers depend on its vmapped batch is not checked). ROBUST=0 skips them.
-declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust_zm se3_robust_ri" [quadrotor]="se2xr_robust se2xr_robust_ri")
+declare -A ROBUST_VARIANTS=([particle]="tr3_robust" [astrobee]="se3_robust_zm se3_robust_ra" [quadrotor]="se2xr_robust se2xr_robust_ri")
 declare -A ROBUST_STEPS=([particle]=${PARTICLE_ROBUST_STEPS:-4000000} [astrobee]=${ASTROBEE_ROBUST_STEPS:-6000000}
                          [quadrotor]=${QUADROTOR_ROBUST_STEPS:-8000000})
 declare -A ROBUST_SPLIT=([tr3_robust]="10" [se3_robust_zm]="1 1 1 1 1 1 1 1 1 1"
-                         [se3_robust_ri]="1 1 1 1 1 1 1 1 1 1" [se2xr_robust]="5 5"
+                         [se3_robust_ra]="1 1 1 1 1 1 1 1 1 1" [se2xr_robust]="5 5"
                          [se2xr_robust_ri]="1 1 1 1 1 1 1 1 1 1")
 if [ "${ROBUST:-1}" = 1 ]; then
   for system in $SYSTEMS; do

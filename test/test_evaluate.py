@@ -148,7 +148,7 @@ def test_a_seeds_numbers_do_not_depend_on_the_seeds_beside_it():
     (`--seeds-dir`): vmapped over 3 seeds, XLA chose other kernels for Astrobee's policies than over 1, and the
     closed loop carried the rounding difference to a settled RMS 20 % apart on the realistic plant."""
     s = make_system("astrobee")
-    seeds = sorted(protocol.SOURCE_POLICY_DIR.glob("astrobee/se3_robust_ri/seed_*.json"))[:3]
+    seeds = sorted(protocol.SOURCE_POLICY_DIR.glob("astrobee/se3_robust_ra/seed_*.json"))[:3]
     assert len(seeds) == 3
     alone = protocol.evaluate_policies(s, seeds[-1:], n=2, duration=3.0, plant="realistic")
     stacked = protocol.evaluate_policies(s, seeds, n=2, duration=3.0, plant="realistic")

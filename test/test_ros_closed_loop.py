@@ -31,9 +31,10 @@ MARGIN = 1.5
 # where the geometric controller is; se2xr_robust seed 3 was 4.09 / 0.663); Astrobee se3_robust_ri seed 5 (the
 # evaluation now runs each seed alone, so seed 6's numbers no longer depend on the seeds beside it; seed 6 was
 # 7.18 / 0.305); particle tr3xr3 seed 9 retrained with the learning rate decaying to 0 (the seed 9 of lr -> 1e-4
-# was 5.17 / 0.0519)
+# was 5.17 / 0.0519); Astrobee se3_robust_ra seed 0 (the residual of a quarter of the actuator range;
+# se3_robust_ri seed 5 was 6.93 / 0.339; the geometric controller flies 7.53 / 0.0037 here)
 MEASURED_POSITION_CM = {"particle": {"rms": 5.16, "rms_settled": 0.0430},
-                        "astrobee": {"rms": 6.93, "rms_settled": 0.339},
+                        "astrobee": {"rms": 7.38, "rms_settled": 0.188},
                         "quadrotor": {"rms": 3.70, "rms_settled": 0.00616}}
 # Until a policy's own flight is measured: the analytic baseline's full-horizon position RMS in this same
 # flight (geometric, measured) x 1.25 (issue 4's goal for the full-reduction policy) x MARGIN.
