@@ -9,9 +9,9 @@ Draw 0 is the protocol itself (`eqtrack evaluate`'s numbers). Draw k >= 1 adds e
 protocol.initial_states' `jitter`) to every component of every initial state x_0 (positions in m, velocities,
 attitude entries, rates): about ten float32 ulps of a unit quantity, far below anything physical. The references,
 the plant's noise and gusts and everything else stay the same. A contracting closed loop gives the same RMS to
-several digits. One that amplifies small differences does not (Astrobee's se3_robust_ri, in its saturated
-transient: docs/evaluation.md), and the spread over draws is then the resolution of its RMS. Per seed: the
-protocol's value, every draw, and min / median / max over the draws.
+several digits. One that amplifies small differences does not (Astrobee's se3_robust_ri, shipped until
+2026-12-25, in its saturated transient: docs/evaluation.md), and the spread over draws is then the resolution of
+its RMS. Per seed: the protocol's value, every draw, and min / median / max over the draws.
 Numbers for BENCHMARKS.md, never pass/fail.
 """
 
