@@ -78,7 +78,7 @@ done
 # actor, the command delay and the last 4 commands in the memory: se3_robust_zm (feedforward lift u = u_d + π̃) and
 # se3_robust_ra (residual lift u = c(s) + 0.25 scale π̃ on the geometric controller, the reference state keeping
 # the commands and no integral, trained with wider initial offsets: the profile's robust.variants); one seed per
-# process (330-350 s a seed with two side by side: BENCHMARKS.md, "2026-12-25 (day, later)"; it replaced se3_robust_ri,
+# process (334-388 s a seed with two side by side: BENCHMARKS.md, "2026-12-25 (day, later)"; it replaced se3_robust_ri,
 # whose correction spanned the whole actuator range). The quadrotor has se2xr_robust (feedforward lift) and
 # se2xr_robust_ri (the residual on geometric_realistic with a zero-offset actor whose reference state keeps the
 # commands and has no integral, trained with its own section changes, a command delay and the last 4 commands: the
