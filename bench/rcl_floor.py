@@ -119,6 +119,22 @@ def measure(steps: int, rate: float | None) -> dict:
             "round_trips_per_s": steps / wall if not rate else None}
 
 
+def far_side(cpu=None, rt_priority=0):
+    """preexec_fn for the far side of a round trip (the echo; ros_latency.py's tracker): on `cpu` only (None: this
+    process's affinity), under SCHED_FIFO at `rt_priority` (0: the default scheduler). Every thread the child
+    starts (rclpy's, Fast DDS's, XLA's) inherits both. None when there is nothing to set."""
+    if cpu is None and not rt_priority:
+        return None
+
+    def setup():
+        if cpu is not None:
+            os.sched_setaffinity(0, {cpu})
+        if rt_priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+
+    return setup
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=3000)
@@ -129,6 +145,9 @@ def main():
     ap.add_argument("--pin-echo", type=int, default=None, metavar="CPU",
                     help="run the echo child on this CPU only (bench/ros_latency.py --pin; this process keeps its own "
                          "affinity)")
+    ap.add_argument("--rt-echo", type=int, default=0, metavar="PRIO",
+                    help="run the echo child under SCHED_FIFO at this priority (bench/ros_latency.py --rt-priority; "
+                         "0: the default scheduler)")
     args = ap.parse_args()
     if args.echo:
         sys.exit(echo_main())
@@ -136,10 +155,10 @@ def main():
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     res = {"started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "load_average_start": os.getloadavg(),
            "cpus": sorted(os.sched_getaffinity(0)), "echo_cpus": None if args.pin_echo is None else [args.pin_echo],
-           "runs": []}
+           "echo_rt_priority": args.rt_echo, "runs": []}
     for rate in ((args.rate,) if args.periodic_only else (None, args.rate)):
-        pin = None if args.pin_echo is None else (lambda: os.sched_setaffinity(0, {args.pin_echo}))
-        child = subprocess.Popen([sys.executable, __file__, "--echo"], stdin=subprocess.DEVNULL, preexec_fn=pin)
+        child = subprocess.Popen([sys.executable, __file__, "--echo"], stdin=subprocess.DEVNULL,
+                                 preexec_fn=far_side(args.pin_echo, args.rt_echo))
         try:
             res["runs"].append(measure(args.steps, rate))
         finally:

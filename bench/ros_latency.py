@@ -3,6 +3,7 @@
   .venv/bin/python bench/ros_latency.py [--duration 60] [--systems particle astrobee quadrotor] [--echo] [--json OUT]
                                        [--rounds N] [--tracker-param NAME:=VALUE ...]
                                        [--log-bag] [--rates HZ ...] [--skip step latency rtf] [--pin PROBE:FAR]
+                                       [--rt-priority PRIO]
 
 1. per-step control-step time in-process (TrackerCore.on_odometry: validation, reference sample, p(s),
    policy, lift, clip), after warm-up, per system;
@@ -94,26 +95,23 @@ def echo_node_main():
     return run_nodes("echo", build)
 
 
-def _pinned(cpu):
-    """preexec_fn running a child on `cpu` only (None: inherit this process's affinity)."""
-    return None if cpu is None else (lambda: os.sched_setaffinity(0, {cpu}))
-
-
-def rcl_floor(rate_hz, duration, far_cpu=None):
+def rcl_floor(rate_hz, duration, far_cpu=None, rt_priority=0):
     """bench/rcl_floor.py's periodic round trip at rate_hz for `duration` s (a child process: it owns its rclpy);
-    with far_cpu its echo runs on that CPU (the probe keeps this process's affinity, as the tracker's probe does)."""
+    with far_cpu its echo runs on that CPU (the probe keeps this process's affinity, as the tracker's probe does),
+    with rt_priority under SCHED_FIFO (as the tracker then)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "floor.json"
         subprocess.run([sys.executable, str(Path(__file__).with_name("rcl_floor.py")), "--steps",
                         str(int(duration * rate_hz)), "--rate", str(rate_hz), "--periodic-only", "--json", str(out)]
-                       + ([] if far_cpu is None else ["--pin-echo", str(far_cpu)]),
+                       + ([] if far_cpu is None else ["--pin-echo", str(far_cpu)])
+                       + (["--rt-echo", str(rt_priority)] if rt_priority else []),
                        check=True, stdout=subprocess.DEVNULL, env={**os.environ, "ROS_DOMAIN_ID": str(
                            random.SystemRandom().randint(1, 200))})
         return json.loads(out.read_text())
 
 
 def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracker_executor="", probe="rcl",
-                  tracker_params=(), far_cpu=None):
+                  tracker_params=(), far_cpu=None, rt_priority=0):
     """Odometry -> cmd_wrench round trips through a `tracker` process (or the echo node) at rate_hz.
 
     probe "rcl" (the default): this side is bench/rcl_floor.py's own probe (round_trips: raw rcl wait set, no
@@ -134,7 +132,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
     from eqtrack_ros.systems import make_system
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from rcl_floor import round_trips
+    from rcl_floor import far_side, round_trips
 
     system = make_system(system_name)
     ctrl = controller_for(system_name)
@@ -144,7 +142,7 @@ def bench_latency(system_name, rate_hz, duration, echo=False, log_bag="", tracke
            + [a for p in tracker_params for a in ("-p", p)])
     env = {**os.environ, **({"EQTRACK_EXECUTOR": tracker_executor} if tracker_executor else {})}
     tracker = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
-                               env=env, preexec_fn=_pinned(far_cpu))
+                               env=env, preexec_fn=far_side(far_cpu, rt_priority))
     node = rclpy.create_node(f"latency_bench_{system_name}")
     reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
     latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -278,6 +276,10 @@ def main():
     ap.add_argument("--pin", default="", metavar="PROBE:FAR",
                     help="latency: run this process (the probe) on CPU PROBE and the far side (the floor's echo, the "
                          "tracker) on CPU FAR, e.g. 0:1 (taskset-style pinning, the same for floor and tracker)")
+    ap.add_argument("--rt-priority", type=int, default=0, metavar="PRIO",
+                    help="latency: run the far side (the floor's echo and the tracker alike) under SCHED_FIFO at this "
+                         "priority (1-99; needs CAP_SYS_NICE or an rtprio limit; 0: the default scheduler), as "
+                         "`chrt -f PRIO ros2 run eqtrack_ros tracker` would (no gain: BENCHMARKS.md)")
     ap.add_argument("--no-floor", action="store_true", help="latency: skip the raw rcl floor (bench/rcl_floor.py)")
     ap.add_argument("--log-bag", action="store_true", help="latency: the tracker also records its bag (log_bag)")
     ap.add_argument("--rates", nargs="+", type=float, default=None,
@@ -300,6 +302,7 @@ def main():
     synchronous_dispatch()  # what every node executable runs with (run_nodes): the step is timed as the tracker runs it
     low_timer_slack()  # likewise: this process stands in for the sim (odometry out, commands in)
     res = {"machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} cores", "pin": args.pin or None,
+           "rt_priority": args.rt_priority or None,
            "load_average_start": os.getloadavg(), "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())}
     if "step" not in args.skip:
         res["step"] = {s: bench_step(s) for s in args.systems}
@@ -316,7 +319,7 @@ def main():
             # taken against the floor measured next to it, and the median over rounds is reported
             res["latency"], res["rounds"] = {}, []
             for r_i in range(args.rounds):
-                floor = None if args.no_floor else rcl_floor(100.0, args.duration, far_cpu)
+                floor = None if args.no_floor else rcl_floor(100.0, args.duration, far_cpu, args.rt_priority)
                 runs = {}
                 for s in args.latency_systems:
                     control_rate = 1.0 / make_system(s).dt
@@ -325,7 +328,7 @@ def main():
                         runs[s] = [bench_latency(s, r, args.duration, tracker_executor=e, probe=pr,
                                                  log_bag=str(Path(tmp) / f"{s}-{r:g}-{e}-{pr}")
                                                  if args.log_bag else "", tracker_params=args.tracker_param,
-                                                 far_cpu=far_cpu)
+                                                 far_cpu=far_cpu, rt_priority=args.rt_priority)
                                    for r in rates for e in args.executors for pr in args.probes]
                     res["latency"].setdefault(s, []).extend(runs[s])
                     print(json.dumps(runs[s], indent=1), flush=True)

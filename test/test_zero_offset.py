@@ -102,7 +102,8 @@ def test_the_commands_kept_variant_zeroes_only_the_integral_in_s0():
 @pytest.mark.parametrize("name,variant", [("astrobee", "se3_robust_zo"), ("quadrotor", "se2xr_robust_zo"),
                                           ("astrobee", "se3_robust_zm"), ("astrobee", "se3_robust_rm"),
                                           ("quadrotor", "se2xr_robust_rm"), ("quadrotor", "se2xr_robust_ri"),
-                                          ("astrobee", "se3_robust_ri"), ("astrobee", "se3_robust_ra")])
+                                          ("astrobee", "se3_robust_ri"), ("astrobee", "se3_robust_ra"),
+                                          ("quadrotor", "se2xr_robust_rh")])
 def test_policy_commands_u_d_on_the_reference_and_feedback_off_it(tmp_path, name, variant):
     system, v, path = _policy(tmp_path, name, variant=variant)
     pol = load_policy(path, system)
