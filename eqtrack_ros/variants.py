@@ -542,14 +542,17 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res
 register_robust(zero_offset_variant(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res_k0.25",
                                                    residual="geometric", authority=0.25), "se3_robust_ra",
                                     keep_memory=True, zero_integral=True))
-# The quadrotor's _ri with a correction of a quarter (_ra, a trial) or half (_rh) of the range: five of _ri's ten
-# seeds diverge on 1-2 of 20 references at 0.7x the mass, where the geometric controller flies (docs/robust_training.md,
-# "The quadrotor: a correction of half the range")
+# The quadrotor's _ri with a correction of a quarter (_ra), half (_rh) or three quarters (_r3q) of the range (trials,
+# not shipped): five of _ri's ten seeds diverge on 1-2 of 20 references at 0.7x the mass, where the geometric
+# controller flies (docs/robust_training.md, "The quadrotor: a correction of half the range")
 register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.25",
                                                    residual="geometric_realistic", authority=0.25), "se2xr_robust_ra",
                                     keep_memory=True, zero_integral=True))
 register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.5",
                                                    residual="geometric_realistic", authority=0.5), "se2xr_robust_rh",
+                                    keep_memory=True, zero_integral=True))
+register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.75",
+                                                   residual="geometric_realistic", authority=0.75), "se2xr_robust_r3q",
                                     keep_memory=True, zero_integral=True))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.

@@ -95,3 +95,4 @@ robust:                        # robust training (docs/robust_training.md); not 
     se2xr_robust_ri: *delayed  # the same for the residual whose integral acts at zero error
     se2xr_robust_ra: *delayed  # and for its corrections of a quarter (a trial) and half the range
     se2xr_robust_rh: *delayed
+    se2xr_robust_r3q: *delayed
