@@ -536,24 +536,25 @@ register_robust(zero_offset_variant(ROBUST_VARIANTS[("quadrotor", "se2xr_robust_
                                     keep_memory=True, zero_integral=True))
 register_robust(zero_offset_variant(ROBUST_VARIANTS[("astrobee", "se3_robust_res")], "se3_robust_ri",
                                     keep_memory=True, zero_integral=True))
-# _ri with a correction of small authority, u = c(s) + 0.25 scale π̃: with the full range the learned correction
-# overshot the geometric controller's approach from large initial offsets (5-10 s), which set _ri's full-horizon
-# error; trained with wider initial offsets too (the profile's robust.variants; docs/robust_training.md, 2026-12-25)
-register_robust(zero_offset_variant(robust_variant(VARIANTS[("astrobee", "se3")], "se3_robust_res_k0.25",
-                                                   residual="geometric", authority=0.25), "se3_robust_ra",
-                                    keep_memory=True, zero_integral=True))
+
+
+def small_authority_residual(system: str, base: str, controller: str, authority: float, name: str) -> Variant:
+    """_ri (the residual on `controller`, a zero-offset actor whose reference state keeps the commands and has no
+    integral) with a correction of `authority` of the actuator range, u = c(s) + k scale π̃ (residual_lift)."""
+    res = robust_variant(VARIANTS[(system, base)], f"{base}_robust_res_k{authority:g}", residual=controller,
+                         authority=authority)
+    return zero_offset_variant(res, name, keep_memory=True, zero_integral=True)
+
+
+# _ri with a correction of small authority: with the full range the learned correction overshot the geometric
+# controller's approach from large initial offsets (5-10 s), which set _ri's full-horizon error; trained with wider
+# initial offsets too (the profile's robust.variants; docs/robust_training.md, 2026-12-25)
+register_robust(small_authority_residual("astrobee", "se3", "geometric", 0.25, "se3_robust_ra"))
 # The quadrotor's _ri with a correction of a quarter (_ra), half (_rh) or three quarters (_r3q) of the range (trials,
 # not shipped): five of _ri's ten seeds diverge on 1-2 of 20 references at 0.7x the mass, where the geometric
 # controller flies (docs/robust_training.md, "The quadrotor: a correction of half the range")
-register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.25",
-                                                   residual="geometric_realistic", authority=0.25), "se2xr_robust_ra",
-                                    keep_memory=True, zero_integral=True))
-register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.5",
-                                                   residual="geometric_realistic", authority=0.5), "se2xr_robust_rh",
-                                    keep_memory=True, zero_integral=True))
-register_robust(zero_offset_variant(robust_variant(VARIANTS[("quadrotor", "se2xr")], "se2xr_robust_res_k0.75",
-                                                   residual="geometric_realistic", authority=0.75), "se2xr_robust_r3q",
-                                    keep_memory=True, zero_integral=True))
+for _k, _name in [(0.25, "se2xr_robust_ra"), (0.5, "se2xr_robust_rh"), (0.75, "se2xr_robust_r3q")]:
+    register_robust(small_authority_residual("quadrotor", "se2xr", "geometric_realistic", _k, _name))
 # A fixed integral force in the lift ("se3_robust_i", commit a341a21) was trained once and failed (half the episodes
 # terminated: docs/robust_training.md); it was removed.
 

@@ -93,6 +93,6 @@ robust:                        # robust training (docs/robust_training.md); not 
       memory:
         action_history: 4      # the last 4 commands: with the delay, what is still pending (as Astrobee's)
     se2xr_robust_ri: *delayed  # the same for the residual whose integral acts at zero error
-    se2xr_robust_ra: *delayed  # and for its corrections of a quarter (a trial) and half the range
+    se2xr_robust_ra: *delayed  # and for the trials with a quarter, half, three quarters of the range
     se2xr_robust_rh: *delayed
     se2xr_robust_r3q: *delayed
